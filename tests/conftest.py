@@ -1,0 +1,53 @@
+"""Shared test fixtures and hypothesis strategies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from skillseq.geometry import quaternion
+
+finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def unit_quaternions(draw) -> np.ndarray:
+    """A unit quaternion drawn from a non-degenerate 4-vector."""
+    raw = draw(hnp.arrays(float, 4, elements=st.floats(-1.0, 1.0)).filter(lambda v: np.linalg.norm(v) > 0.1))
+    return quaternion.normalize(raw)
+
+
+@st.composite
+def robot_points(draw) -> np.ndarray:
+    position = draw(hnp.arrays(float, 3, elements=finite))
+    gripper = draw(hnp.arrays(float, 1, elements=st.floats(0.0, 0.08)))
+    return np.concatenate([position, draw(unit_quaternions()), gripper])
+
+
+@st.composite
+def poses(draw) -> np.ndarray:
+    return np.concatenate([draw(hnp.arrays(float, 3, elements=finite)), draw(unit_quaternions())])
+
+
+def random_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
+    return quaternion.normalize(rng.normal(size=(n, 4)))
+
+
+def random_robot_states(rng: np.random.Generator, n: int) -> np.ndarray:
+    return np.concatenate([rng.normal(size=(n, 3)), random_quaternions(rng, n), rng.uniform(0, 0.08, (n, 1))], axis=1)
+
+
+def random_poses(rng: np.random.Generator, n: int) -> np.ndarray:
+    return np.concatenate([rng.normal(size=(n, 3)), random_quaternions(rng, n)], axis=1)
+
+
+def random_spd(rng: np.random.Generator, d: int, scale: float = 1.0) -> np.ndarray:
+    a = rng.normal(size=(d, d))
+    return scale * (a @ a.T / d + 0.1 * np.eye(d))
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
