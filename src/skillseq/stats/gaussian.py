@@ -1,0 +1,162 @@
+"""Riemannian Gaussians on R³ × S³ × Rᵐ (math.md §3, §4).
+
+A Gaussian is a pair ``(μ, Σ)``: a mean point ``μ (n,)`` (n = 8 for robot states, 7 for object
+poses) and a covariance ``Σ (d, d)`` (d = n − 1) in the tangent space at μ, in the left-trivialized
+coordinates of :mod:`skillseq.geometry.manifold`. Its log-density is
+
+    log N_M(x | μ, Σ) = −½ (d log 2π + log det Σ + eᵀ Σ⁻¹ e),   e = Log_μ(x),
+
+without curvature correction (as in all cited sources).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from skillseq.errors import NumericalError
+from skillseq.geometry import frames, manifold
+
+TRAJECTORY_REGULARIZATION = np.array([1e-6] * 3 + [1e-5] * 3 + [1e-6])
+"""Default per-coordinate variance floor of trajectory models: m², S³-rad², m (gripper)."""
+
+CONDITION_REGULARIZATION = np.array([1e-4] * 3 + [1e-3] * 3 + [1e-4])
+"""Default per-coordinate variance floor of condition models (few samples each)."""
+
+_LOG_2PI = np.log(2.0 * np.pi)
+
+
+def regularization_for(dim: int, regularization: np.ndarray = TRAJECTORY_REGULARIZATION) -> np.ndarray:
+    """The first ``dim`` entries of a per-coordinate regularization (7 for robot states, 6 for poses)."""
+    return np.asarray(regularization, dtype=float)[:dim]
+
+
+def cholesky(covariance: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factors of covariances ``(..., d, d)``, with a regularized retry (math.md §3).
+
+    Failing matrices get ``10⁻¹⁰ · tr(Σ)/d · I`` added, ×10 each retry, at most 6 times; then
+    :class:`NumericalError` is raised.
+    """
+    covariance = np.asarray(covariance, dtype=float)
+    try:
+        return np.linalg.cholesky(covariance)
+    except np.linalg.LinAlgError:
+        pass
+    d = covariance.shape[-1]
+    flat = covariance.reshape(-1, d, d)
+    factors = np.empty_like(flat)
+    for i, matrix in enumerate(flat):
+        jitter = 1e-10 * max(np.trace(matrix) / d, 1e-300)
+        for _ in range(7):
+            try:
+                factors[i] = np.linalg.cholesky(matrix)
+                break
+            except np.linalg.LinAlgError:
+                matrix = matrix + jitter * np.eye(d)
+                jitter *= 10.0
+        else:
+            raise NumericalError(f"covariance {i} of {len(flat)} is not positive definite even after "
+                                 f"regularization (eigenvalues {np.linalg.eigvalsh(flat[i])})")
+    return factors.reshape(covariance.shape)
+
+
+def precision(covariance: np.ndarray) -> np.ndarray:
+    """``Σ⁻¹`` of covariances ``(..., d, d)`` through their Cholesky factors, symmetrized."""
+    factor_inverse = np.linalg.inv(cholesky(covariance))
+    result = np.swapaxes(factor_inverse, -1, -2) @ factor_inverse
+    return 0.5 * (result + np.swapaxes(result, -1, -2))
+
+
+def log_det(covariance: np.ndarray) -> np.ndarray:
+    """``log det Σ = 2 Σ log diag L`` of covariances ``(..., d, d)`` → ``(...)``."""
+    return 2.0 * np.sum(np.log(np.diagonal(cholesky(covariance), axis1=-2, axis2=-1)), axis=-1)
+
+
+def log_density(x: np.ndarray, mean: np.ndarray, covariance: np.ndarray) -> np.ndarray:
+    """``log N_M(x | μ, Σ)`` of points ``x (..., n)`` under one Gaussian ``μ (n,)``, ``Σ (d, d)`` → ``(...)``."""
+    return log_density_table(np.atleast_2d(x).reshape(-1, np.shape(x)[-1]), np.asarray(mean)[None],
+                             np.asarray(covariance)[None])[:, 0].reshape(np.shape(x)[:-1])
+
+
+def log_density_table(x: np.ndarray, means: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+    """Log-densities of N points under K Gaussians: ``x (N, n)``, ``means (K, n)``, ``covariances (K, d, d)`` → ``(N, K)``."""
+    x = np.asarray(x, dtype=float)
+    means = np.asarray(means, dtype=float)
+    factors = cholesky(covariances)                                     # (K, d, d)
+    d = factors.shape[-1]
+    errors = manifold.log(means[:, None, :], x[None, :, :])             # (K, N, d)
+    whitened = np.linalg.solve(factors[:, None, :, :], errors[..., None])[..., 0]
+    mahalanobis = np.sum(whitened**2, axis=-1)                          # (K, N)
+    log_dets = 2.0 * np.sum(np.log(np.diagonal(factors, axis1=-2, axis2=-1)), axis=-1)
+    return (-0.5 * (d * _LOG_2PI + log_dets[:, None] + mahalanobis)).T
+
+
+def karcher_mean(points: np.ndarray, weights: np.ndarray | None = None, initial: np.ndarray | None = None,
+                 max_iterations: int = 100, tol: float = 1e-10) -> np.ndarray:
+    """Weighted Karcher (Fréchet) mean by Gauss–Newton: ``μ ← Exp_μ(Σ_n w_n Log_μ(x_n))`` (math.md §3).
+
+    Args:
+        points: ``(N, n)`` points; weights: ``(N,)`` non-negative (normalized here; default uniform);
+        initial: warm start ``(n,)`` (default: the point of largest weight).
+    Returns:
+        The mean ``(n,)``. Warns (does not fail) when ``max_iterations`` is reached.
+    """
+    points = np.asarray(points, dtype=float)
+    weights = np.full(len(points), 1.0 / len(points)) if weights is None else np.asarray(weights, dtype=float)
+    weights = weights / weights.sum()
+    mean = points[np.argmax(weights)] if initial is None else np.asarray(initial, dtype=float)
+    for _ in range(max_iterations):
+        step = weights @ manifold.log(mean, points)
+        mean = manifold.exp(mean, step)
+        if np.linalg.norm(step) < tol:
+            return mean
+    warnings.warn(f"Karcher mean did not converge in {max_iterations} iterations (last step {np.linalg.norm(step):.2e})",
+                  RuntimeWarning, stacklevel=2)
+    return mean
+
+
+def weighted_covariance(points: np.ndarray, mean: np.ndarray, weights: np.ndarray | None = None,
+                        regularization: np.ndarray = TRAJECTORY_REGULARIZATION) -> np.ndarray:
+    """``Σ = Σ_n w_n e_n e_nᵀ + diag(λ)``, ``e_n = Log_μ(x_n)`` (ML, no Bessel factor), symmetrized.
+
+    ``points (N, n)``, ``mean (n,)``, ``weights (N,)`` (normalized here), ``regularization`` per tangent
+    coordinate (its first ``d`` entries are used) → ``(d, d)``.
+    """
+    points = np.asarray(points, dtype=float)
+    weights = np.full(len(points), 1.0 / len(points)) if weights is None else np.asarray(weights, dtype=float)
+    weights = weights / weights.sum()
+    errors = manifold.log(mean, points)
+    covariance = (errors * weights[:, None]).T @ errors
+    covariance = 0.5 * (covariance + covariance.T)
+    return covariance + np.diag(regularization_for(errors.shape[-1], regularization))
+
+
+def fit(points: np.ndarray, weights: np.ndarray | None = None, regularization: np.ndarray = TRAJECTORY_REGULARIZATION,
+        initial: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Maximum-likelihood Gaussian ``(μ (n,), Σ (d, d))`` of weighted points ``(N, n)`` (Karcher mean + covariance)."""
+    mean = karcher_mean(points, weights, initial)
+    return mean, weighted_covariance(points, mean, weights, regularization)
+
+
+def transform(mean: np.ndarray, covariance: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Push a Gaussian forward by a frame: ``(μ, Σ) ⊗ X = (f_X(μ), A_X Σ A_Xᵀ)`` (math.md §4, paper eq. (1)).
+
+    ``mean (..., n)``, ``covariance (..., d, d)``, ``frame (..., 7)`` (broadcast) → the world Gaussian.
+    """
+    jacobian = frames.tangent_jacobian(frame, np.shape(mean)[-1])
+    return frames.to_world(frame, mean), jacobian @ covariance @ np.swapaxes(jacobian, -1, -2)
+
+
+def to_local(mean: np.ndarray, covariance: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Express a world Gaussian in a frame: ``(f_X⁻¹(μ), A_Xᵀ Σ A_X)``; shapes as :func:`transform`."""
+    return transform(mean, covariance, frames.inverse(frame))
+
+
+def seen_from(base: np.ndarray, mean: np.ndarray, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A Gaussian seen from the tangent space at ``base``: offset ``Log_b(μ)`` and ``Γ_{μ→b} Σ Γ_{μ→b}ᵀ``.
+
+    ``base (..., n)``, ``mean (..., n)``, ``covariance (..., d, d)`` → ``(..., d)``, ``(..., d, d)``.
+    """
+    gamma = manifold.transport(mean, base)
+    return manifold.log(base, mean), gamma @ covariance @ np.swapaxes(gamma, -1, -2)

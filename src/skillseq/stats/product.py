@@ -1,0 +1,67 @@
+"""Product of Gaussians on R³ × S³ × Rᵐ: the paper's eq. (1) made Riemannian (math.md §5).
+
+For factors ``(μ_i, Σ_i)`` already in the world frame, iterate at the current estimate μ:
+
+    Λ̃_i = Γ_{μ_i→μ} Σ_i⁻¹ Γᵀ,   e_i = Log_μ(μ_i),   Δ = (Σ_i Λ̃_i)⁻¹ Σ_i Λ̃_i e_i,   μ ← Exp_μ(Δ)
+
+until ‖Δ‖ < 1e-10, then ``Σ̂ = (Σ_i Λ̃_i)⁻¹`` at the final μ. In Euclidean space this is eq. (1) in one
+iteration. The start is the factor with the smallest ``log det Σ_i`` (the most certain one).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from skillseq.geometry import manifold
+from skillseq.stats.gaussian import log_det, precision
+
+
+def gaussian_product(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray | None = None,
+                     max_iterations: int = 50, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """Products of P factors for K Gaussians at once (eq. (1)).
+
+    Args:
+        means: ``(K, P, n)`` world-frame factor means (or ``(P, n)`` for a single product).
+        covariances: ``(K, P, d, d)`` (or ``(P, d, d)``).
+        mask: ``(K, P)`` bool, which factors take part (default all); padding factors are ignored.
+    Returns:
+        ``(μ̂ (K, n), Σ̂ (K, d, d))`` (or ``(n,)``, ``(d, d)``). A single factor is returned exactly.
+    """
+    means = np.asarray(means, dtype=float)
+    covariances = np.asarray(covariances, dtype=float)
+    single = means.ndim == 2
+    if single:
+        means, covariances = means[None], covariances[None]
+    n_products, n_factors = means.shape[:2]
+    mask = np.ones((n_products, n_factors), bool) if mask is None else np.asarray(mask, bool)
+    precisions = np.where(mask[..., None, None], precision(np.where(mask[..., None, None], covariances,
+                                                                    np.eye(covariances.shape[-1]))), 0.0)
+    certainty = np.where(mask, log_det(np.where(mask[..., None, None], covariances, np.eye(covariances.shape[-1]))), np.inf)
+    start = np.argmin(certainty, axis=1)
+    mean = means[np.arange(n_products), start]
+    alone = mask.sum(axis=1) == 1
+    for _ in range(max_iterations):
+        total, step = _weighted_step(mean, means, precisions)
+        mean = manifold.exp(mean, np.where(alone[:, None], 0.0, step))
+        if np.max(np.linalg.norm(np.where(alone[:, None], 0.0, step), axis=-1)) < tol:
+            break
+    else:
+        warnings.warn(f"Gaussian product did not converge in {max_iterations} iterations", RuntimeWarning, stacklevel=2)
+    total, _ = _weighted_step(mean, means, precisions)
+    covariance = np.linalg.inv(total)
+    covariance = 0.5 * (covariance + np.swapaxes(covariance, -1, -2))
+    covariance[alone] = covariances[alone, start[alone]]
+    mean[alone] = means[alone, start[alone]]
+    return (mean[0], covariance[0]) if single else (mean, covariance)
+
+
+def _weighted_step(mean: np.ndarray, means: np.ndarray, precisions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Transported precision sum ``Σ_i Λ̃_i (K, d, d)`` and the Gauss–Newton step ``(K, d)`` at ``mean (K, n)``."""
+    gamma = manifold.transport(means, mean[:, None, :])                       # (K, P, d, d)
+    moved = gamma @ precisions @ np.swapaxes(gamma, -1, -2)
+    offsets = manifold.log(mean[:, None, :], means)                           # (K, P, d)
+    total = moved.sum(axis=1)
+    rhs = np.einsum("kpij,kpj->ki", moved, offsets)
+    return total, np.linalg.solve(total, rhs[..., None])[..., 0]

@@ -1,0 +1,140 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from skillseq.errors import NumericalError
+from skillseq.geometry import frames, manifold
+from skillseq.stats import gaussian
+from skillseq.stats.product import gaussian_product
+from tests.conftest import poses, random_poses, random_robot_states, random_spd, robot_points
+
+
+def test_density_at_mean_with_identity_covariance():
+    """Check 5."""
+    mu = np.array([0.1, 0.2, 0.3, 1, 0, 0, 0, 0.04])
+    np.testing.assert_allclose(gaussian.log_density(mu, mu, np.eye(7)), -3.5 * np.log(2 * np.pi), atol=1e-12)
+    np.testing.assert_allclose(-3.5 * np.log(2 * np.pi), -6.4325697, atol=1e-7)
+
+
+def test_density_matches_scipy_in_the_tangent_space(rng):
+    from scipy.stats import multivariate_normal
+    mu, x = random_robot_states(rng, 1)[0], random_robot_states(rng, 20)
+    sigma = random_spd(rng, 7)
+    expected = multivariate_normal(np.zeros(7), sigma).logpdf(manifold.log(mu, x))
+    np.testing.assert_allclose(gaussian.log_density(x, mu, sigma), expected, atol=1e-10)
+
+
+def test_density_table_shape_and_values(rng):
+    means, x = random_robot_states(rng, 4), random_robot_states(rng, 9)
+    covs = np.stack([random_spd(rng, 7) for _ in range(4)])
+    table = gaussian.log_density_table(x, means, covs)
+    assert table.shape == (9, 4)
+    np.testing.assert_allclose(table[:, 2], gaussian.log_density(x, means[2], covs[2]), atol=1e-12)
+
+
+def test_singular_covariance_is_regularized_then_rejected():
+    singular = np.diag([1.0, 1, 1, 1, 1, 1, 0])
+    assert np.isfinite(gaussian.log_det(singular))
+    with pytest.raises(NumericalError, match="not positive definite"):
+        gaussian.cholesky(-np.eye(7))
+
+
+def test_karcher_mean_checks_of_check_6(rng):
+    y = random_robot_states(rng, 1)[0]
+    w = 0.3 * rng.normal(size=7)
+    pair = np.stack([manifold.exp(y, w), manifold.exp(y, -w)])
+    np.testing.assert_allclose(manifold.log(y, gaussian.karcher_mean(pair)), 0.0, atol=1e-9)
+    x, z = random_robot_states(rng, 2)
+    for s in (0.0, 0.25, 0.7):
+        mean = gaussian.karcher_mean(np.stack([x, z]), np.array([1 - s, s]))
+        np.testing.assert_allclose(manifold.log(manifold.exp(x, s * manifold.log(x, z)), mean), 0.0, atol=1e-8)
+    single = gaussian.weighted_covariance(x[None], x)
+    np.testing.assert_allclose(single, np.diag(gaussian.TRAJECTORY_REGULARIZATION), atol=1e-15)
+
+
+def test_karcher_mean_ignores_quaternion_signs(rng):
+    y = random_robot_states(rng, 1)[0]
+    cloud = manifold.exp(y, 0.1 * rng.normal(size=(30, 7)))
+    flipped = cloud.copy()
+    flipped[::2, 3:7] *= -1
+    a, b = gaussian.karcher_mean(cloud), gaussian.karcher_mean(flipped)
+    np.testing.assert_allclose(manifold.log(a, b), 0.0, atol=1e-9)
+
+
+def test_fit_recovers_sampled_gaussian(rng):
+    mu = random_robot_states(rng, 1)[0]
+    sigma = random_spd(rng, 7, scale=0.01)
+    samples = manifold.exp(mu, rng.multivariate_normal(np.zeros(7), sigma, size=20000))
+    mean, cov = gaussian.fit(samples, regularization=np.zeros(7))
+    assert manifold.distance(mean, mu) < 5e-3
+    np.testing.assert_allclose(cov, sigma, atol=2e-3)
+
+
+def test_product_checks_of_check_7(rng):
+    mu, frame = random_robot_states(rng, 1)[0], random_poses(rng, 1)[0]
+    sigma = random_spd(rng, 7)
+    world_mean, world_cov = gaussian.transform(mu, sigma, frame)
+    mean, cov = gaussian_product(world_mean[None], world_cov[None])
+    np.testing.assert_array_equal(mean, world_mean)
+    np.testing.assert_array_equal(cov, world_cov)
+    s1, s2 = random_spd(rng, 7), random_spd(rng, 7)
+    mean, cov = gaussian_product(np.stack([mu, mu]), np.stack([s1, s2]))
+    np.testing.assert_allclose(manifold.log(mean, mu), 0.0, atol=1e-10)
+    np.testing.assert_allclose(cov, np.linalg.inv(np.linalg.inv(s1) + np.linalg.inv(s2)), atol=1e-10)
+
+
+def test_product_euclidean_one_dimensional():
+    identity = np.array([0.0, 0, 0, 1, 0, 0, 0, 0])
+    a, b = identity.copy(), identity.copy()
+    b[0] = 2.0
+    cov = np.eye(7)
+    mean, result = gaussian_product(np.stack([a, b]), np.stack([cov, cov]))
+    np.testing.assert_allclose(mean[0], 1.0, atol=1e-12)
+    np.testing.assert_allclose(result[0, 0], 0.5, atol=1e-12)
+
+
+def test_product_is_batched_with_masks(rng):
+    means = random_robot_states(rng, 6).reshape(2, 3, 8)
+    covs = np.stack([random_spd(rng, 7) for _ in range(6)]).reshape(2, 3, 7, 7)
+    mask = np.array([[True, True, False], [True, True, True]])
+    batched_mean, batched_cov = gaussian_product(means, covs, mask)
+    first_mean, first_cov = gaussian_product(means[0, :2], covs[0, :2])
+    np.testing.assert_allclose(manifold.log(batched_mean[0], first_mean), 0.0, atol=1e-9)
+    np.testing.assert_allclose(batched_cov[0], first_cov, atol=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_product_is_independent_of_factor_order(seed):
+    rng = np.random.default_rng(seed)
+    center = random_robot_states(rng, 1)[0]
+    means = manifold.exp(center, 0.4 * rng.normal(size=(3, 7)))
+    covs = np.stack([random_spd(rng, 7, 0.1) for _ in range(3)])
+    order = rng.permutation(3)
+    mean_a, cov_a = gaussian_product(means, covs)
+    mean_b, cov_b = gaussian_product(means[order], covs[order])
+    np.testing.assert_allclose(manifold.log(mean_a, mean_b), 0.0, atol=1e-8)
+    np.testing.assert_allclose(cov_a, cov_b, atol=1e-8)
+
+
+@settings(max_examples=30, deadline=None)
+@given(poses(), robot_points(), st.integers(0, 2**32 - 1))
+def test_product_commutes_with_frame_action(frame, center, seed):
+    rng = np.random.default_rng(seed)
+    means = manifold.exp(center, 0.3 * rng.normal(size=(2, 7)))
+    covs = np.stack([random_spd(rng, 7, 0.1) for _ in range(2)])
+    mean, cov = gaussian_product(means, covs)
+    moved_means, moved_covs = gaussian.transform(means, covs, frame)
+    moved_mean, moved_cov = gaussian_product(moved_means, moved_covs)
+    expected_mean, expected_cov = gaussian.transform(mean, cov, frame)
+    np.testing.assert_allclose(manifold.log(moved_mean, expected_mean), 0.0, atol=1e-8)
+    np.testing.assert_allclose(moved_cov, expected_cov, atol=1e-8)
+
+
+def test_local_and_world_are_inverse(rng):
+    mu, frame = random_robot_states(rng, 1)[0], random_poses(rng, 1)[0]
+    sigma = random_spd(rng, 7)
+    back_mean, back_cov = gaussian.to_local(*gaussian.transform(mu, sigma, frame), frame)
+    np.testing.assert_allclose(manifold.log(back_mean, mu), 0.0, atol=1e-10)
+    np.testing.assert_allclose(back_cov, sigma, atol=1e-10)
