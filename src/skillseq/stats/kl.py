@@ -27,6 +27,7 @@ import numpy as np
 
 from skillseq.errors import InvalidInput, NumericalError
 from skillseq.geometry import manifold
+from skillseq.stats import gaussian
 
 __all__ = [
     "kl_gaussian",
@@ -36,13 +37,6 @@ __all__ = [
     "kl_gmm_matched",
     "transition_log_weights",
 ]
-
-# Regularization schedule when a covariance is not numerically positive definite (math.md §3):
-# add 1e-10·(tr Σ / d)·I, ×10 per retry, at most 6 retries, then give up.
-_JITTER_START = 1e-10
-_JITTER_GROWTH = 10.0
-_JITTER_RETRIES = 6
-
 
 # --------------------------------------------------------------------------------------------------
 # numerical helpers
@@ -59,35 +53,13 @@ def _logsumexp(values: np.ndarray, axis: int = -1) -> np.ndarray:
     return total + np.squeeze(peak, axis=axis)
 
 
-def _cholesky_one(cov: np.ndarray, what: str) -> np.ndarray:
-    """Cholesky factor of one SPD matrix, regularized by growing multiples of ``(tr Σ/d)·I`` if needed."""
-    try:
-        return np.linalg.cholesky(cov)
-    except np.linalg.LinAlgError:
-        pass
-    d = cov.shape[-1]
-    scale = np.trace(cov) / d
-    if not np.isfinite(scale) or scale <= 0:
-        raise NumericalError(f"{what}: covariance is not positive definite (trace {np.trace(cov):.6g})")
-    jitter = _JITTER_START
-    for _ in range(_JITTER_RETRIES):
-        try:
-            return np.linalg.cholesky(cov + jitter * scale * np.eye(d))
-        except np.linalg.LinAlgError:
-            jitter *= _JITTER_GROWTH
-    raise NumericalError(f"{what}: covariance is not positive definite even after adding "
-                         f"{jitter / _JITTER_GROWTH:.0e}·(tr Σ/d)·I")
-
-
 def _cholesky(cov: np.ndarray, what: str) -> np.ndarray:
-    """Lower Cholesky factors of a batch of SPD matrices ``(..., d, d)`` (regularized per matrix, §3)."""
+    """Lower Cholesky factors ``(..., d, d)`` via :func:`skillseq.stats.gaussian.cholesky` (regularized
+    retry of math.md §3), with the failing argument named in the error."""
     try:
-        return np.linalg.cholesky(cov)
-    except np.linalg.LinAlgError:
-        # numpy fails the whole batch if one matrix fails: regularize only the offending ones.
-        flat = cov.reshape((-1,) + cov.shape[-2:])
-        factors = np.stack([_cholesky_one(c, what) for c in flat])
-        return factors.reshape(cov.shape)
+        return gaussian.cholesky(cov)
+    except NumericalError as exc:
+        raise NumericalError(f"{what}: {exc}") from None
 
 
 def _check_gaussians(mean: np.ndarray, cov: np.ndarray, mean_dim: int, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -187,9 +159,7 @@ def kl_manifold(mu0: np.ndarray, sigma0: np.ndarray, mu1: np.ndarray, sigma1: np
         raise InvalidInput(f"kl_manifold: inconsistent shapes mu0 {mu0.shape}, sigma0 {sigma0.shape}, "
                            f"mu1 {mu1.shape}, sigma1 {sigma1.shape} (points of size D need (D-1)x(D-1) "
                            f"covariances)")
-    offset = manifold.log(mu0, mu1)
-    gamma = manifold.transport(mu1, mu0)
-    sigma1_at_mu0 = gamma @ sigma1 @ np.swapaxes(gamma, -1, -2)
+    offset, sigma1_at_mu0 = gaussian.seen_from(mu0, mu1, sigma1)
     # Transport is orthogonal, but rounding breaks exact symmetry; symmetrize (math.md §3).
     sigma1_at_mu0 = 0.5 * (sigma1_at_mu0 + np.swapaxes(sigma1_at_mu0, -1, -2))
     return kl_gaussian(np.zeros_like(offset), sigma0, offset, sigma1_at_mu0)
