@@ -1,0 +1,341 @@
+"""The simulated e-bike assembly cell (paper §VI-A): Panda, platform, station, container, cap, peg.
+
+World frame ``g``: origin at the robot base, x forward, y to the robot's left, z up, metres. The cell:
+
+====================  ==========================================================================
+inspection platform   box, top at z = 0.04, x ∈ [0.38, 0.62], y ∈ [−0.16, 0.16]; its left (+y) and
+                      right (−y) edges are where caps are re-oriented, translated to and side-grasped
+assembly station      block at (0.45, −0.40), top z = 0.07, with a square hole (half-width 16 mm,
+                      30 mm deep) that takes the peg
+container             open box at (0.28, 0.42), inner 0.18 × 0.18 m, walls 0.10 m high
+cap ``c``             octagonal metal cup, 48 mm across flats, 50 mm tall, a 36 mm blind hole
+                      from below (fits over the peg), ≈ 0.11 kg
+peg ``p``             cylinder r = 11 mm, 100 mm tall, ≈ 0.10 kg, starts standing at (0.27, −0.25)
+====================  ==========================================================================
+
+Cap frame: origin at the centre of the octagonal prism, +z through the top plate (so "standing" is
++z up with the hole facing down), ±x and ±y normal to wall faces. Cap states (paper: standing up or
+lying flat):
+
+* ``standing``   — +z up;
+* ``flat_left``  — lying on a wall face, top plate facing the robot's left (+y);
+* ``flat_right`` — lying on a wall face, top plate facing the robot's right (−y).
+
+Everything is ordinary rigid-body physics: objects have free joints and are moved only by contacts
+and gravity; the robot only by joint torques (see :mod:`skillseq.sim.controller`).
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from skillseq.geometry import quaternion
+
+ASSETS = Path(__file__).parent / "assets"
+PANDA_XML = ASSETS / "panda" / "panda.xml"
+
+#: Joint names of the arm (1..7) and the two fingers.
+ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
+FINGER_JOINTS = ("finger_left", "finger_right")
+#: A comfortable start configuration: TCP above the platform, pointing down (rad).
+HOME_QPOS = np.array([0.0, -0.25, 0.0, -2.25, 0.0, 2.0, np.pi / 4])
+
+PHYSICS_TIMESTEP = 0.001  # s; the controller runs every physics step (1 kHz, as on the robot)
+
+
+class CapState(str, enum.Enum):
+    """The cap's resting state on the platform."""
+
+    STANDING = "standing"
+    FLAT_LEFT = "flat_left"
+    FLAT_RIGHT = "flat_right"
+
+
+@dataclass(frozen=True)
+class CellLayout:
+    """Dimensions of the cell in metres (see the module docstring for the picture)."""
+
+    platform_center: tuple[float, float] = (0.50, 0.0)
+    platform_half: tuple[float, float] = (0.12, 0.16)
+    platform_top: float = 0.04
+    station_center: tuple[float, float] = (0.45, -0.40)
+    station_half: float = 0.05
+    station_top: float = 0.07
+    hole_half: float = 0.016
+    hole_depth: float = 0.03
+    container_center: tuple[float, float] = (0.28, 0.42)
+    container_inner_half: float = 0.09
+    container_wall: float = 0.01
+    container_height: float = 0.10
+    cap_apothem: float = 0.024       # outer, centre to wall face
+    cap_wall: float = 0.006
+    cap_height: float = 0.05
+    cap_top: float = 0.008           # thickness of the top plate
+    peg_radius: float = 0.011
+    peg_height: float = 0.10
+    peg_start: tuple[float, float] = (0.27, -0.25)
+    # initial-state ranges of the cap on the platform (uniform)
+    cap_x_range: tuple[float, float] = (0.45, 0.55)
+    cap_y_range: tuple[float, float] = (-0.07, 0.07)
+    cap_yaw_range: tuple[float, float] = (-np.pi / 6, np.pi / 6)
+    peg_xy_noise: float = 0.01       # ± m around peg_start
+
+    @property
+    def left_edge_y(self) -> float:
+        return self.platform_center[1] + self.platform_half[1]
+
+    @property
+    def right_edge_y(self) -> float:
+        return self.platform_center[1] - self.platform_half[1]
+
+    @property
+    def hole_bottom(self) -> float:
+        return self.station_top - self.hole_depth
+
+
+DEFAULT_LAYOUT = CellLayout()
+
+
+@dataclass
+class InitialState:
+    """A sampled start of an episode.
+
+    ``cap_pose``/``peg_pose`` are world poses ``[x, y, z, qw, qx, qy, qz]`` (7,) of the object frames;
+    ``robot_qpos`` (7,) arm joint angles in rad; ``gripper_width`` the finger opening in m.
+    """
+
+    cap_state: CapState
+    defective: bool
+    cap_pose: np.ndarray
+    peg_pose: np.ndarray
+    robot_qpos: np.ndarray = field(default_factory=lambda: HOME_QPOS.copy())
+    gripper_width: float = 0.08
+
+
+def rotation_about(axis: str, angle: float) -> np.ndarray:
+    """Unit quaternion (4,) of a rotation by ``angle`` rad about the world ``axis`` ('x', 'y' or 'z')."""
+    q = np.zeros(4)
+    q[0] = np.cos(angle / 2)
+    q[1 + "xyz".index(axis)] = np.sin(angle / 2)
+    return q
+
+
+def cap_orientation(state: CapState, yaw: float) -> np.ndarray:
+    """Orientation (4,) of the cap frame resting in ``state``, turned by ``yaw`` rad about world z."""
+    tilt = {CapState.STANDING: 0.0, CapState.FLAT_LEFT: -np.pi / 2, CapState.FLAT_RIGHT: np.pi / 2}[state]
+    return quaternion.multiply(rotation_about("z", yaw), rotation_about("x", tilt))
+
+
+def cap_rest_height(layout: CellLayout, state: CapState, surface: float) -> float:
+    """Height of the cap frame's origin when it rests on a surface at height ``surface`` (m)."""
+    half = layout.cap_height / 2 if state == CapState.STANDING else layout.cap_apothem
+    return surface + half
+
+
+def sample_initial_state(rng: np.random.Generator, layout: CellLayout = DEFAULT_LAYOUT,
+                         cap_state: CapState | str | None = None, defective: bool | None = None,
+                         cap_xy: tuple[float, float] | None = None) -> InitialState:
+    """Draw an episode start: cap state (uniform over the three unless given), defect flag (fair coin
+    unless given), cap position uniform in ``layout.cap_x_range × cap_y_range`` and yaw in
+    ``cap_yaw_range``; the peg stands at ``peg_start`` ± ``peg_xy_noise``; the robot at home."""
+    state = CapState(cap_state) if cap_state is not None else list(CapState)[rng.integers(3)]
+    flag = bool(rng.integers(2)) if defective is None else bool(defective)
+    x, y = cap_xy if cap_xy is not None else (rng.uniform(*layout.cap_x_range), rng.uniform(*layout.cap_y_range))
+    yaw = rng.uniform(*layout.cap_yaw_range)
+    cap_pose = np.concatenate([[x, y, cap_rest_height(layout, state, layout.platform_top)],
+                               cap_orientation(state, yaw)])
+    px, py = np.asarray(layout.peg_start) + rng.uniform(-layout.peg_xy_noise, layout.peg_xy_noise, 2)
+    peg_pose = np.array([px, py, layout.peg_height / 2, 1.0, 0.0, 0.0, 0.0])
+    return InitialState(state, flag, cap_pose, peg_pose)
+
+
+# ----------------------------------------------------------------------------------------------
+# model construction
+
+
+def _box(body, name: str | None, pos, half, rgba, **kw):
+    g = body.add_geom()
+    if name:
+        g.name = name
+    g.type = mujoco.mjtGeom.mjGEOM_BOX
+    g.pos = list(pos)
+    g.size = list(half)
+    g.rgba = list(rgba)
+    for key, value in kw.items():
+        setattr(g, key, value)
+    return g
+
+
+def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Quaternion of a camera at ``eye`` looking at ``target`` with world z up (camera looks along −z)."""
+    back = eye - target
+    back /= np.linalg.norm(back)
+    right = np.cross([0.0, 0.0, 1.0], back)
+    right /= np.linalg.norm(right)
+    up = np.cross(back, right)
+    return quaternion.from_matrix(np.stack([right, up, back], axis=1))
+
+
+def _add_cap(spec: mujoco.MjSpec, layout: CellLayout) -> None:
+    """The cap: eight wall boxes and an octagonal top plate, one rigid body."""
+    body = spec.worldbody.add_body()
+    body.name = "cap"
+    body.add_freejoint().name = "cap"
+    a, w, h, t = layout.cap_apothem, layout.cap_wall, layout.cap_height, layout.cap_top
+    side = a * np.tan(np.pi / 8) + 0.0005  # half side length; a hair of overlap closes the corners
+    metal = dict(density=2000.0, friction=[1.0, 0.01, 0.0001], condim=4, material="cap_metal")
+    for i in range(8):
+        phi = i * np.pi / 4
+        g = _box(body, f"cap_wall{i}", [(a - w / 2) * np.cos(phi), (a - w / 2) * np.sin(phi), 0.0],
+                 [w / 2, side, h / 2], [0.5, 0.5, 0.5, 1], **metal)
+        g.quat = list(rotation_about("z", phi))
+    # the octagonal top plate is the union of four face-to-face strips (each as wide as a face)
+    for i in range(4):
+        g = _box(body, f"cap_top{i}", [0, 0, h / 2 - t / 2], [a - 0.0002, side - 0.0005, t / 2],
+                 [0.5, 0.5, 0.5, 1], **metal)
+        g.quat = list(rotation_about("z", i * np.pi / 4))
+    # visual-only defect mark on the top plate, tinted by Cell.reset (red when defective)
+    mark = body.add_geom()
+    mark.name = "cap_mark"
+    mark.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+    mark.size = [0.010, 0.0006, 0]
+    mark.pos = [0, 0, h / 2 + 0.0006]
+    mark.rgba = [0.2, 0.8, 0.2, 1]
+    mark.contype = mark.conaffinity = 0
+    mark.density = 0.0
+    mark.group = 1
+
+
+def _add_peg(spec: mujoco.MjSpec, layout: CellLayout) -> None:
+    body = spec.worldbody.add_body()
+    body.name = "peg"
+    body.add_freejoint().name = "peg"
+    g = body.add_geom()
+    g.name = "peg"
+    g.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+    g.size = [layout.peg_radius, layout.peg_height / 2, 0]
+    g.density = 2700.0
+    g.friction = [1.0, 0.01, 0.0001]
+    g.condim = 4
+    g.material = "peg_metal"
+
+
+def _add_fixtures(spec: mujoco.MjSpec, layout: CellLayout) -> None:
+    """Floor, platform, assembly station (with hole), container: static geoms of the world body."""
+    wb = spec.worldbody
+    floor = wb.add_geom()
+    floor.name = "floor"
+    floor.type = mujoco.mjtGeom.mjGEOM_PLANE
+    floor.size = [1.5, 1.5, 0.05]
+    floor.material = "floor"
+    px, py = layout.platform_center
+    hx, hy = layout.platform_half
+    top = layout.platform_top
+    _box(wb, "platform", [px, py, top / 2], [hx, hy, top / 2], [0.35, 0.45, 0.6, 1])
+    # a thin stripe marks the two edges used for re-orientation and side grasps (visual only)
+    for name, sign in (("left", 1), ("right", -1)):
+        _box(wb, f"platform_edge_{name}", [px, py + sign * (hy - 0.004), top + 0.0005], [hx, 0.004, 0.0005],
+             [0.95, 0.75, 0.1, 1], contype=0, conaffinity=0, group=1)
+    # assembly station: a block with a square hole made of four walls around it and a floor piece
+    sx, sy = layout.station_center
+    s, hh, depth, st = layout.station_half, layout.hole_half, layout.hole_depth, layout.station_top
+    grey = [0.55, 0.55, 0.58, 1]
+    base_top = st - depth
+    _box(wb, "station_base", [sx, sy, base_top / 2], [s, s, base_top / 2], grey)
+    wall = (s - hh) / 2
+    zc, zh = base_top + depth / 2, depth / 2
+    _box(wb, "station_px", [sx + hh + wall, sy, zc], [wall, s, zh], grey)
+    _box(wb, "station_nx", [sx - hh - wall, sy, zc], [wall, s, zh], grey)
+    _box(wb, "station_py", [sx, sy + hh + wall, zc], [hh, wall, zh], grey)
+    _box(wb, "station_ny", [sx, sy - hh - wall, zc], [hh, wall, zh], grey)
+    # container: floor and four walls
+    cx, cy = layout.container_center
+    ci, cw, ch = layout.container_inner_half, layout.container_wall, layout.container_height
+    tan = [0.7, 0.55, 0.35, 1]
+    _box(wb, "container_floor", [cx, cy, cw / 2], [ci + cw, ci + cw, cw / 2], tan)
+    for name, dx, dy, half in (("px", ci + cw / 2, 0, [cw / 2, ci + cw, ch / 2]),
+                               ("nx", -ci - cw / 2, 0, [cw / 2, ci + cw, ch / 2]),
+                               ("py", 0, ci + cw / 2, [ci, cw / 2, ch / 2]),
+                               ("ny", 0, -ci - cw / 2, [ci, cw / 2, ch / 2])):
+        _box(wb, f"container_{name}", [cx + dx, cy + dy, ch / 2], half, tan)
+
+
+def _add_visuals(spec: mujoco.MjSpec) -> None:
+    tex = spec.add_texture()
+    tex.name = "floor"
+    tex.type = mujoco.mjtTexture.mjTEXTURE_2D
+    tex.builtin = mujoco.mjtBuiltin.mjBUILTIN_CHECKER
+    tex.rgb1 = [0.62, 0.62, 0.60]
+    tex.rgb2 = [0.55, 0.55, 0.53]
+    tex.width = tex.height = 512
+    mat = spec.add_material()
+    mat.name = "floor"
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor"
+    mat.texrepeat = [8, 8]
+    mat.reflectance = 0.0
+    for name, rgba, spec_ in (("cap_metal", [0.78, 0.74, 0.62, 1], 0.8), ("peg_metal", [0.45, 0.5, 0.58, 1], 0.8)):
+        m = spec.add_material()
+        m.name = name
+        m.rgba = rgba
+        m.specular = spec_
+        m.shininess = 0.6
+    light = spec.worldbody.add_light()
+    light.name = "sun"
+    light.pos = [0.6, -0.3, 2.5]
+    light.dir = [-0.1, 0.1, -1.0]
+    light.diffuse = [0.55, 0.55, 0.55]
+    light.castshadow = True
+    fill = spec.worldbody.add_light()
+    fill.name = "fill"
+    fill.pos = [1.5, 1.0, 1.5]
+    fill.dir = [-1.0, -0.6, -0.8]
+    fill.diffuse = [0.25, 0.25, 0.25]
+    fill.castshadow = False
+    spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
+    spec.visual.headlight.diffuse = [0.15, 0.15, 0.15]
+    spec.visual.quality.shadowsize = 4096
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 960
+    cam = spec.worldbody.add_camera()
+    cam.name = "cell"
+    eye, target = np.array([1.55, -0.62, 1.0]), np.array([0.36, 0.0, 0.18])
+    cam.pos = list(eye)
+    cam.quat = list(_look_at(eye, target))
+    cam.fovy = 45.0
+    top = spec.worldbody.add_camera()
+    top.name = "top"
+    eye, target = np.array([0.42, 0.0, 1.55]), np.array([0.42, 0.0, 0.0])
+    top.pos = list(eye)
+    top.quat = list(quaternion.multiply(rotation_about("z", -np.pi / 2), [1.0, 0.0, 0.0, 0.0]))
+    top.fovy = 45.0
+
+
+def build_spec(layout: CellLayout = DEFAULT_LAYOUT) -> mujoco.MjSpec:
+    """The cell as an editable :class:`mujoco.MjSpec` (Panda from the vendored MJCF plus the cell)."""
+    spec = mujoco.MjSpec.from_file(str(PANDA_XML))
+    spec.modelname = "skillseq_cell"
+    opt = spec.option
+    opt.timestep = PHYSICS_TIMESTEP
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # elliptic friction cones with a high impratio make friction grasps stiff against slip
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = 10.0
+    opt.iterations = 50
+    opt.ls_iterations = 20
+    _add_visuals(spec)
+    _add_fixtures(spec, layout)
+    _add_cap(spec, layout)
+    _add_peg(spec, layout)
+    return spec
+
+
+@functools.lru_cache(maxsize=4)
+def build_model(layout: CellLayout = DEFAULT_LAYOUT) -> mujoco.MjModel:
+    """Compiled model of the cell (cached per layout; treat it as read-only except ``geom_rgba``)."""
+    return build_spec(layout).compile()
