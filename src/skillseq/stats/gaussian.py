@@ -86,7 +86,7 @@ def log_density_table(x: np.ndarray, means: np.ndarray, covariances: np.ndarray)
     factors = cholesky(covariances)                                     # (K, d, d)
     d = factors.shape[-1]
     errors = manifold.log(means[:, None, :], x[None, :, :])             # (K, N, d)
-    whitened = np.linalg.solve(factors[:, None, :, :], errors[..., None])[..., 0]
+    whitened = np.einsum("kij,knj->kni", np.linalg.inv(factors), errors)   # L⁻¹ e; inverting K small factors is cheaper than N solves
     mahalanobis = np.sum(whitened**2, axis=-1)                          # (K, N)
     log_dets = 2.0 * np.sum(np.log(np.diagonal(factors, axis1=-2, axis2=-1)), axis=-1)
     return (-0.5 * (d * _LOG_2PI + log_dets[:, None] + mahalanobis)).T

@@ -1,0 +1,101 @@
+"""HMM inference in log space for learning: forward–backward and Viterbi (math.md §6.4, §6.5).
+
+These are the standard (self-transition) HMM recursions used while learning a TP-HSMM; planning with
+explicit durations and missing observations is :func:`skillseq.planning.hsmm_viterbi`.
+Several demonstrations of different lengths are processed together, padded to the longest.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from skillseq.stats.logspace import log_probabilities, logsumexp
+
+
+@dataclass(frozen=True)
+class Posteriors:
+    """Result of :func:`forward_backward` for M sequences padded to length T over K states.
+
+    Attributes:
+        gamma: ``(M, T, K)`` state posteriors γ_t(k) (zero on padding).
+        transition_counts: ``(K, K)`` expected transitions ``Σ_m Σ_t ζ_t(h, k)``.
+        log_likelihood: ``(M,)`` log p(ξ^m | Θ).
+    """
+
+    gamma: np.ndarray
+    transition_counts: np.ndarray
+    log_likelihood: np.ndarray
+
+
+def forward_backward(log_emission: np.ndarray, lengths: np.ndarray, init: np.ndarray, trans: np.ndarray) -> Posteriors:
+    """Log-space forward–backward (Baum–Welch E-step), math.md §6.4.
+
+    ``ℓα_1(k) = log π_k + log b_k(1)``, ``ℓα_t(k) = log b_k(t) + logsumexp_h(ℓα_{t−1}(h) + log a_hk)``;
+    ``ℓβ_T(k) = 0``, ``ℓβ_t(h) = logsumexp_k(log a_hk + log b_k(t+1) + ℓβ_{t+1}(k))``.
+
+    Args:
+        log_emission: ``(M, T, K)`` log b_k(t) (values past a sequence's length are ignored).
+        lengths: ``(M,)`` sequence lengths T_m ≤ T.
+        init: ``(K,)`` π; trans: ``(K, K)`` a (rows sum to 1, self-transitions allowed).
+    """
+    n_sequences, horizon, n_states = log_emission.shape
+    lengths = np.asarray(lengths)
+    log_init, log_trans = log_probabilities(init), log_probabilities(trans)
+    log_alpha = np.empty_like(log_emission)
+    log_beta = np.zeros_like(log_emission)
+    log_alpha[:, 0] = log_init + log_emission[:, 0]
+    for t in range(1, horizon):
+        log_alpha[:, t] = log_emission[:, t] + _log_matmul(log_alpha[:, t - 1], trans)
+    for t in range(horizon - 2, -1, -1):
+        backward = _log_matmul(log_emission[:, t + 1] + log_beta[:, t + 1], trans.T)
+        log_beta[:, t] = np.where((t < lengths - 1)[:, None], backward, 0.0)
+    last = log_alpha[np.arange(n_sequences), lengths - 1]
+    log_likelihood = logsumexp(last, axis=1)
+    inside = np.arange(horizon)[None, :] < lengths[:, None]                           # (M, T)
+    gamma = np.where(inside[..., None], np.exp(log_alpha + log_beta - log_likelihood[:, None, None]), 0.0)
+    has_successor = (np.arange(horizon - 1)[None, :] < (lengths - 1)[:, None])        # (M, T-1)
+    log_zeta = (log_alpha[:, :-1, :, None] + log_trans
+                + (log_emission[:, 1:] + log_beta[:, 1:])[:, :, None, :] - log_likelihood[:, None, None, None])
+    zeta = np.where(has_successor[..., None, None], np.exp(log_zeta), 0.0)
+    return Posteriors(gamma=gamma, transition_counts=zeta.sum(axis=(0, 1)), log_likelihood=log_likelihood)
+
+
+def _log_matmul(log_values: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``log(exp(v) @ A)`` row-wise for ``v (M, K)``.
+
+    Max-shifted per row, this is a matrix product instead of an (M, K, K) logsumexp. Where it underflows
+    to −inf although a finite term reaches the entry (all reaching terms below e⁻⁷⁴⁵ of the row's
+    maximum), that row is recomputed exactly by logsumexp.
+    """
+    shift = np.max(log_values, axis=1, keepdims=True)
+    shift = np.where(np.isfinite(shift), shift, 0.0)
+    with np.errstate(divide="ignore"):
+        result = np.log(np.exp(log_values - shift) @ matrix) + shift
+    reachable = (np.isfinite(log_values).astype(float) @ (matrix > 0)) > 0
+    underflow = np.flatnonzero(np.any(np.isneginf(result) & reachable, axis=1))
+    if len(underflow):
+        result[underflow] = logsumexp(log_values[underflow, :, None] + log_probabilities(matrix), axis=1)
+    return result
+
+
+def viterbi(log_emission: np.ndarray, init: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, float]:
+    """Most likely state sequence of one HMM sequence: ``δ_t(k) = log b_k(t) + max_h (δ_{t−1}(h) + log a_hk)``.
+
+    ``log_emission (T, K)``, ``init (K,)``, ``trans (K, K)`` → path ``(T,)`` int and its log-probability.
+    Ties are broken by the lowest index.
+    """
+    horizon, n_states = log_emission.shape
+    log_trans = log_probabilities(trans)
+    delta = log_probabilities(init) + log_emission[0]
+    backpointers = np.empty((horizon, n_states), dtype=int)
+    for t in range(1, horizon):
+        scores = delta[:, None] + log_trans
+        backpointers[t] = np.argmax(scores, axis=0)
+        delta = log_emission[t] + scores[backpointers[t], np.arange(n_states)]
+    path = np.empty(horizon, dtype=int)
+    path[-1] = int(np.argmax(delta))
+    for t in range(horizon - 1, 0, -1):
+        path[t - 1] = backpointers[t, path[t]]
+    return path, float(delta[path[-1]])

@@ -1,0 +1,215 @@
+"""The TP-HSMM parameter set Θ (paper §III-B, math.md §6.1) and its global Gaussians (eq. (1)).
+
+A component k has one or more *factors* ``(frame, μ, Σ)``: a Gaussian on R³×S³×R¹ expressed in the
+local coordinates of a frame (an entity's pose at the start of the skill or task). A learned skill has
+one factor per frame; a composed task model may have factors in other frames (the frame change of
+eq. (5)). Factors are stored padded in arrays so that every model, learned or composed, has one format:
+
+==================== ================ ==================================================================
+field                shape            meaning
+==================== ================ ==================================================================
+frames               (P,) names       frames the factors refer to (objects, ``"r"``, ``"g"``)
+factor_frames        (K, F) int       frame index of each factor, −1 = padding
+factor_means         (K, F, 8)        factor means in their frame
+factor_covariances   (K, F, 7, 7)     factor covariances (tangent space at the mean)
+init                 (K,)             π, initial-state distribution
+trans                (K, K)           a_hk = P(next segment is k | a segment of h ended), a_kk = 0
+exit                 (K,)             ε_h = P(the skill ends after a segment of h); Σ_k a_hk + ε_h = 1
+duration_mean        (K,)             μ^D in time steps
+duration_std         (K,)             σ^D in time steps
+mean_length          int              T̄, mean demonstration length in steps (sum over skills if composed)
+provenance           (K,) records     which skill and component each component comes from
+==================== ================ ==================================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from skillseq.errors import InvalidInput, UnknownFrame
+from skillseq.geometry.frames import IDENTITY_POSE
+from skillseq.models.durations import duration_log_pmf
+from skillseq.state import GLOBAL_FRAME
+from skillseq.stats import gaussian
+from skillseq.stats.product import gaussian_product
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a component of a (possibly composed) model comes from (math.md §11 step 6).
+
+    Attributes:
+        position: index of the skill in the task sequence (0 for a single skill).
+        skill: name of that skill.
+        component: index of the component in that skill's own model.
+        parent: final components of the preceding skills' copies this copy hangs off (empty for skill 0).
+    """
+
+    position: int
+    skill: str
+    component: int
+    parent: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class TPHSMM:
+    """Parameters Θ of a task-parameterized hidden semi-Markov model (see the module docstring)."""
+
+    frames: tuple[str, ...]
+    factor_frames: np.ndarray
+    factor_means: np.ndarray
+    factor_covariances: np.ndarray
+    init: np.ndarray
+    trans: np.ndarray
+    exit: np.ndarray
+    duration_mean: np.ndarray
+    duration_std: np.ndarray
+    mean_length: int
+    provenance: tuple[Provenance, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        k = len(self.init)
+        object.__setattr__(self, "frames", tuple(self.frames))
+        if not self.provenance:
+            object.__setattr__(self, "provenance", tuple(Provenance(0, "", i) for i in range(k)))
+        expected = {"factor_frames": (k, None), "factor_means": (k, None, 8), "factor_covariances": (k, None, 7, 7),
+                    "trans": (k, k), "exit": (k,), "duration_mean": (k,), "duration_std": (k,)}
+        for name, shape in expected.items():
+            value = getattr(self, name)
+            if value.ndim != len(shape) or any(s is not None and s != v for s, v in zip(shape, value.shape)):
+                raise InvalidInput(f"TPHSMM.{name}: expected shape {shape} (None = any), got {value.shape}")
+        if self.factor_means.shape[1] != self.factor_frames.shape[1]:
+            raise InvalidInput("TPHSMM: factor_frames and factor_means disagree on the number of factors")
+        if len(self.provenance) != k:
+            raise InvalidInput(f"TPHSMM.provenance: expected {k} records, got {len(self.provenance)}")
+        if np.any(self.factor_frames >= len(self.frames)) or np.any((self.factor_frames < 0).all(axis=1)):
+            raise InvalidInput("TPHSMM.factor_frames: every component needs a factor with a frame index < len(frames)")
+
+    @property
+    def n_components(self) -> int:
+        """Number of components (HSMM states) K."""
+        return len(self.init)
+
+    @property
+    def initial_components(self) -> np.ndarray:
+        """Indices ``{k : π_k > 0}`` (math.md §6.5), ascending."""
+        return np.flatnonzero(self.init > 0)
+
+    @property
+    def final_components(self) -> np.ndarray:
+        """Indices ``{k : ε_k > 0}``, the components that end a demonstration, ascending."""
+        return np.flatnonzero(self.exit > 0)
+
+    @property
+    def n_edges(self) -> int:
+        """Number of nonzero transitions ``a_hk > 0`` (the paper's E in Table III)."""
+        return int(np.count_nonzero(self.trans))
+
+    @property
+    def factor_mask(self) -> np.ndarray:
+        """``(K, F)`` bool: which factor slots are used."""
+        return self.factor_frames >= 0
+
+    def frame_pose_array(self, frame_poses: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Stack the world poses ``(P, 7)`` of :attr:`frames`; ``"g"`` defaults to the identity.
+
+        Raises :class:`UnknownFrame` naming the missing frame.
+        """
+        stacked = np.empty((len(self.frames), 7))
+        for index, name in enumerate(self.frames):
+            if name in frame_poses:
+                stacked[index] = frame_poses[name]
+            elif name == GLOBAL_FRAME:
+                stacked[index] = IDENTITY_POSE
+            else:
+                raise UnknownFrame(f"frame '{name}' of the model is missing from the given poses "
+                                   f"(given: {sorted(frame_poses)})")
+        return stacked
+
+    def global_gaussians(self, frame_poses: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """World Gaussians of all components for the given frame poses (eq. (1), math.md §5).
+
+        Every factor ``(p, μ, Σ)`` is transformed to ``(f_{X_p}(μ), A_p Σ A_pᵀ)`` and the factors of a
+        component are multiplied.
+
+        Args:
+            frame_poses: ``{frame name: (7,) world pose}`` for every name in :attr:`frames`.
+        Returns:
+            ``means (K, 8)``, ``covariances (K, 7, 7)``.
+        """
+        poses = self.frame_pose_array(frame_poses)
+        mask = self.factor_mask
+        factor_poses = np.where(mask[..., None], poses[np.where(mask, self.factor_frames, 0)], IDENTITY_POSE)
+        means, covariances = gaussian.transform(self.factor_means, self.factor_covariances, factor_poses)
+        return gaussian_product(means, covariances, mask)
+
+    def duration_log_pmf(self, horizon: int) -> np.ndarray:
+        """``log p_k(d)`` for d = 1..D_max (math.md §6.6), shape ``(K, D_max)``."""
+        return duration_log_pmf(self.duration_mean, self.duration_std, horizon)
+
+    def log_parameters(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``log π (K,)``, ``log a (K, K)``, ``log ε (K,)`` with −inf for zero probabilities."""
+        with np.errstate(divide="ignore"):
+            return np.log(self.init), np.log(self.trans), np.log(self.exit)
+
+
+MODEL_ARRAYS = ("factor_frames", "factor_means", "factor_covariances", "init", "trans", "exit",
+                "duration_mean", "duration_std")
+
+
+def model_to_record(model: TPHSMM, prefix: str = "model/") -> tuple[dict, dict[str, np.ndarray]]:
+    """Split a model into a JSON-able header and named arrays (``prefix + field``) for a skillseq archive."""
+    header = {"frames": list(model.frames), "mean_length": model.mean_length,
+              "provenance": [[p.position, p.skill, p.component, list(p.parent)] for p in model.provenance]}
+    return header, {prefix + name: getattr(model, name) for name in MODEL_ARRAYS}
+
+
+def model_from_record(header: Mapping, arrays: Mapping[str, np.ndarray], where: str, prefix: str = "model/") -> TPHSMM:
+    """Rebuild and check a model written by :func:`model_to_record`.
+
+    Raises :class:`InvalidInput` naming ``where`` and the field when the content is not a valid TP-HSMM
+    (shapes, probabilities outside [0, 1] or rows summing to more than 1, non-finite or non-SPD
+    covariances, non-unit quaternions); file readers turn it into ``InvalidModelFile``.
+    """
+    try:
+        provenance = tuple(Provenance(int(p[0]), str(p[1]), int(p[2]), tuple(int(i) for i in p[3]))
+                           for p in header["provenance"])
+        fields = {name: np.asarray(arrays[prefix + name]) for name in MODEL_ARRAYS}
+        model = TPHSMM(frames=tuple(str(f) for f in header["frames"]), mean_length=int(header["mean_length"]),
+                       provenance=provenance, **fields)
+    except (KeyError, TypeError, IndexError, ValueError) as exc:
+        raise InvalidInput(f"{where}: model record is incomplete or malformed ({type(exc).__name__}: {exc})") from None
+    check_model(model, where)
+    return model
+
+
+def check_model(model: TPHSMM, where: str) -> None:
+    """Raise :class:`InvalidInput` naming ``where`` if the parameters are not a valid TP-HSMM."""
+    for name in ("init", "trans", "exit", "duration_mean", "duration_std", "factor_means", "factor_covariances"):
+        if not np.all(np.isfinite(getattr(model, name))):
+            raise InvalidInput(f"{where}: {name} holds non-finite values")
+    for name in ("init", "trans", "exit"):
+        values = getattr(model, name)
+        if np.any(values < 0) or np.any(values > 1 + 1e-9):
+            raise InvalidInput(f"{where}: {name} holds probabilities outside [0, 1]")
+    if abs(model.init.sum() - 1) > 1e-6:
+        raise InvalidInput(f"{where}: init sums to {model.init.sum():.6g}, expected 1")
+    outgoing = model.trans.sum(axis=1) + model.exit
+    if np.any(outgoing > 1 + 1e-6):
+        raise InvalidInput(f"{where}: transitions plus exit of component {int(np.argmax(outgoing))} sum to "
+                           f"{outgoing.max():.6g} > 1")
+    if np.any(np.diag(model.trans) != 0):
+        raise InvalidInput(f"{where}: trans has self-transitions (the HSMM diagonal must be 0)")
+    if np.any(model.duration_std <= 0):
+        raise InvalidInput(f"{where}: duration_std must be positive")
+    mask = model.factor_mask
+    norms = np.linalg.norm(model.factor_means[..., 3:7], axis=-1)
+    if np.any(np.abs(norms[mask] - 1) > 1e-6):
+        raise InvalidInput(f"{where}: factor_means hold non-unit quaternions")
+    covariances = model.factor_covariances[mask]
+    if not np.allclose(covariances, np.swapaxes(covariances, -1, -2), atol=1e-9) or \
+            np.any(np.linalg.eigvalsh(covariances)[:, 0] <= 0):
+        raise InvalidInput(f"{where}: factor_covariances are not symmetric positive definite")
