@@ -1,0 +1,163 @@
+"""Timing of the planning step at the paper's model sizes (Table II single skills, Table III composed).
+
+Prints a markdown table; never asserts. Every timed quantity is one function ``time_<thing>(case) -> ms``
+listed in ``COLUMNS``; to add a column (e.g. LQT), write such a function and append it there.
+
+The models are synthetic but have the paper's structure: left-right chains and branches (one chain per
+branch), emissions only at the first and last step, Gaussian durations with μ_D = T / (components along
+one branch) and σ_D ≈ 2–3 steps, truncated as in math.md §6.6. The composed model copies each next
+skill once per final component of the sequence so far, like Alg. 1 (math.md §11), which reproduces
+Table III's last row (K = 492, 4 initial and 80 final components, ≈ 487 edges).
+
+Run: ``.venv/bin/python bench/planning.py``
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from skillseq.models.durations import duration_log_pmf
+from skillseq.planning import hsmm_viterbi
+
+N_RUNS = 25
+
+
+@dataclass(frozen=True)
+class Structure:
+    """Graph of an HSMM: component count, (source, destination) edges, initial and final components."""
+
+    n_components: int
+    edges: tuple[tuple[int, int], ...]
+    initial: tuple[int, ...]
+    final: tuple[int, ...]
+    path_length: int  # number of components along one initial-to-final path
+
+
+@dataclass(frozen=True)
+class Case:
+    """One timed planning problem: inputs of hsmm_viterbi plus a label."""
+
+    name: str
+    structure: Structure
+    log_emission: np.ndarray
+    log_init: np.ndarray
+    log_trans: np.ndarray
+    log_exit: np.ndarray
+    log_duration: np.ndarray
+
+
+def chains(n_chains: int, length: int) -> Structure:
+    """``n_chains`` disjoint left-right chains (one per branch, each with its own initial component)."""
+    edges = tuple((c * length + k, c * length + k + 1) for c in range(n_chains) for k in range(length - 1))
+    return Structure(n_chains * length, edges, tuple(c * length for c in range(n_chains)),
+                     tuple(c * length + length - 1 for c in range(n_chains)), length)
+
+
+def fork(prefix: int, n_branches: int, branch_length: int) -> Structure:
+    """A shared chain of ``prefix`` components that splits into ``n_branches`` chains (Fig. 3 style)."""
+    edges = [(k, k + 1) for k in range(prefix - 1)]
+    final = []
+    for b in range(n_branches):
+        first = prefix + b * branch_length
+        edges.append((prefix - 1, first))
+        edges += [(first + k, first + k + 1) for k in range(branch_length - 1)]
+        final.append(first + branch_length - 1)
+    return Structure(prefix + n_branches * branch_length, tuple(edges), (0,), tuple(final), prefix + branch_length)
+
+
+def cascade(first: Structure, second: Structure) -> Structure:
+    """Structure of Alg. 1: one copy of ``second`` per final component of ``first``, entered from it."""
+    edges = list(first.edges)
+    final = []
+    offset = first.n_components
+    for f in first.final:
+        edges += [(offset + s, offset + d) for s, d in second.edges]
+        edges += [(f, offset + i) for i in second.initial]
+        final += [offset + k for k in second.final]
+        offset += second.n_components
+    return Structure(offset, tuple(edges), first.initial, tuple(final), first.path_length + second.path_length)
+
+
+def make_case(name: str, structure: Structure, n_steps: int, dur_sigma: float, rng: np.random.Generator) -> Case:
+    """Random transition weights on the structure's edges, exits at its final components, durations
+    μ_D = T / path length, emissions (log-densities) only at the first and last step."""
+    n = structure.n_components
+    trans = np.zeros((n, n))
+    for s, d in structure.edges:
+        trans[s, d] = rng.uniform(0.2, 1.0)
+    exit_ = np.zeros(n)
+    exit_[list(structure.final)] = 1.0
+    row_total = trans.sum(axis=1) + exit_                    # rows of [a | ε] are stochastic
+    trans /= row_total[:, None]
+    exit_ /= row_total
+    init = np.zeros(n)
+    init[list(structure.initial)] = 1.0 / len(structure.initial)
+    mean = n_steps / structure.path_length
+    log_duration = duration_log_pmf(rng.uniform(0.8, 1.2, n) * mean, np.full(n, dur_sigma), n_steps)
+    log_emission = np.zeros((n_steps, n))
+    log_emission[0] = -0.5 * rng.chisquare(7, n) - 6.43    # like log N of a 7-D tangent vector
+    log_emission[-1] = -0.5 * rng.chisquare(7, n) - 6.43
+    with np.errstate(divide="ignore"):
+        return Case(name, structure, log_emission, np.log(init), np.log(trans), np.log(exit_), log_duration)
+
+
+def cases() -> list[Case]:
+    """The paper's sizes: Table II single skills and Table III's largest composed model."""
+    rng = np.random.default_rng(2020)
+    grasp = chains(4, 7)                 # 28 components, 4 branches (4 initial, 4 final)
+    rotate = chains(1, 12)               # 12 components, one branch
+    drop = fork(3, 3, 5)                 # 18 components, 3 final
+    attach = fork(4, 5, 3)               # 19 components, 5 final
+    composed = cascade(cascade(cascade(grasp, rotate), grasp), attach)   # 492 components, 80 final
+    return [
+        make_case("grasp-like, 4 chains", grasp, 105, 2.5, rng),
+        make_case("rotate-like, 1 chain", rotate, 175, 2.5, rng),
+        make_case("drop-like, 3-way fork", drop, 132, 2.5, rng),
+        make_case("composed gr·ro·gr·at", composed, 521, 2.5, rng),
+    ]
+
+
+def median_ms(function: Callable[[], object], n_runs: int = N_RUNS) -> float:
+    """Median wall time of ``function()`` over ``n_runs`` calls after one warm-up call, in ms."""
+    function()
+    times = []
+    for _ in range(n_runs):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
+
+
+def time_viterbi(case: Case) -> float:
+    """Median time of hsmm_viterbi (math.md §9) on the case, in ms."""
+    return median_ms(lambda: hsmm_viterbi(case.log_emission, case.log_init, case.log_trans, case.log_exit,
+                                          case.log_duration))
+
+
+#: (column header, timing function); append e.g. ("LQT [ms]", time_lqt) to add a column.
+COLUMNS: list[tuple[str, Callable[[Case], float]]] = [
+    ("hsmm_viterbi [ms]", time_viterbi),
+]
+
+
+def main() -> None:
+    """Print one markdown row per case: sizes, then the median time of every column."""
+    header = ["model", "K", "edges", "K_i", "K_f", "T", "D_max"] + [title for title, _ in COLUMNS]
+    print(f"median of {N_RUNS} runs\n")
+    print("| " + " | ".join(header) + " |")
+    print("|" + "|".join("---" for _ in header) + "|")
+    for case in cases():
+        s = case.structure
+        sizes = [case.name, s.n_components, len(s.edges), len(s.initial), len(s.final), case.log_emission.shape[0],
+                 case.log_duration.shape[1]]
+        timings = [f"{timer(case):.2f}" for _, timer in COLUMNS]
+        print("| " + " | ".join(str(v) for v in sizes + timings) + " |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,70 @@
+"""Duration pmfs of the HSMM: math.md §6.6 and check 14 of §16 (the pmf part; σ ≥ σ_min is learning's)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from skillseq.errors import InvalidInput
+from skillseq.models.durations import duration_log_pmf, max_duration
+
+
+def test_support_is_mu_plus_four_sigma_capped_by_the_horizon():
+    mu, sigma = np.array([3.0, 2.0]), np.array([0.5, 0.5])
+    assert duration_log_pmf(mu, sigma, 5).shape == (2, 5)          # ⌈3 + 2⌉ = 5
+    assert duration_log_pmf(mu, sigma, 100).shape == (2, 5)
+    assert max_duration(np.array([10.0, 4.0]), np.array([2.5, 7.1]), 1000) == 33   # ⌈4 + 28.4⌉
+    assert max_duration(np.array([10.0]), np.array([2.5]), 12) == 12
+    assert max_duration(np.array([-5.0]), np.array([0.5]), 12) == 1  # at least one step
+
+
+def test_values_are_the_renormalized_gaussian_density():
+    from scipy.stats import norm
+    mu, sigma = np.array([6.0, 14.5, 30.0]), np.array([2.0, 3.0, 2.5])
+    log_pmf = duration_log_pmf(mu, sigma, 25)
+    durations = np.arange(1, 26)
+    density = norm.pdf(durations[None, :], mu[:, None], sigma[:, None])
+    np.testing.assert_allclose(np.exp(log_pmf), density / density.sum(axis=1, keepdims=True), rtol=1e-10, atol=1e-300)
+    assert log_pmf[0].argmax() + 1 == 6
+    assert log_pmf[2].argmax() + 1 == 25                            # mean beyond D_max: mass piles at D_max
+    assert np.all(np.diff(log_pmf[2]) > 0)
+
+
+def test_far_tails_stay_finite():
+    log_pmf = duration_log_pmf(np.array([2.0, 400.0]), np.array([0.05, 0.05]), 500)
+    assert np.all(np.isfinite(log_pmf))
+    assert log_pmf[0, 1] == pytest.approx(0.0, abs=1e-12)           # essentially all mass at d = 2
+    assert log_pmf[1, 399] == pytest.approx(0.0, abs=1e-12)
+
+
+@given(hnp.arrays(float, st.integers(1, 6), elements=st.floats(0.5, 80.0)),
+       st.floats(0.1, 20.0), st.integers(1, 300))
+def test_check_14_every_row_is_a_pmf(dur_mu, sigma_scale, horizon):
+    dur_sigma = np.linspace(0.5, 1.5, dur_mu.size) * sigma_scale
+    log_pmf = duration_log_pmf(dur_mu, dur_sigma, horizon)
+    assert log_pmf.shape == (dur_mu.size, max_duration(dur_mu, dur_sigma, horizon))
+    assert log_pmf.shape[1] <= horizon
+    assert np.all(np.isfinite(log_pmf)) and np.all(log_pmf <= 1e-12)
+    np.testing.assert_allclose(np.exp(log_pmf).sum(axis=1), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("dur_mu, dur_sigma, horizon, message", [
+    (np.array([3.0]), np.array([0.0]), 10, "^dur_sigma: standard deviations must be > 0"),
+    (np.array([3.0, np.nan]), np.array([1.0, 1.0]), 10, "^dur_mu: non-finite value nan at component 1"),
+    (np.array([3.0, 2.0]), np.array([1.0]), 10, r"^dur_sigma: expected the shape of dur_mu \(2,\)"),
+    (np.zeros((2, 2)), np.ones((2, 2)), 10, r"^dur_mu: expected shape \(K,\)"),
+    (np.array([]), np.array([]), 10, r"^dur_mu: expected shape \(K,\)"),
+    (np.array([3.0]), np.array([1.0]), 0, "^horizon: expected a positive integer"),
+    (np.array([3.0]), np.array([1.0]), 2.5, "^horizon: expected a positive integer"),
+    (np.array([3.0]), np.array([1.0]), True, "^horizon: expected a positive integer"),
+])
+def test_invalid_inputs_are_rejected_naming_the_argument(dur_mu, dur_sigma, horizon, message):
+    with pytest.raises(InvalidInput, match=message):
+        duration_log_pmf(dur_mu, dur_sigma, horizon)
+
+
+def test_numpy_integer_horizon_is_accepted():
+    assert duration_log_pmf(np.array([3.0]), np.array([1.0]), np.int64(4)).shape == (1, 4)
