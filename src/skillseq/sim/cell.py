@@ -11,7 +11,6 @@ import copy
 import mujoco
 import numpy as np
 
-from skillseq.geometry import quaternion
 from skillseq.sim.scene import (ARM_JOINTS, DEFAULT_LAYOUT, FINGER_JOINTS, CellLayout, InitialState,
                                 build_model)
 
@@ -66,7 +65,8 @@ class Cell:
     def tcp_pose(self) -> np.ndarray:
         """World pose (7,) of the TCP site (z out of the hand between the fingers, y the closing axis)."""
         d = self.data
-        return np.concatenate([d.site_xpos[self.tcp_site], quaternion.from_matrix(d.site_xmat[self.tcp_site].reshape(3, 3))])
+        q = d.site_xquat[self.tcp_site]
+        return np.concatenate([d.site_xpos[self.tcp_site], q if q[0] >= 0 else -q])
 
     def gripper_width(self) -> float:
         """Finger opening in m (sum of the two finger travels), 0 … 0.08."""
@@ -80,7 +80,7 @@ class Cell:
         """World pose (7,) of object ``name`` ('cap' or 'peg'), quaternion with w ≥ 0."""
         a = self.object_qpos[name]
         pose = self.data.qpos[a:a + 7].copy()
-        pose[3:] = quaternion.normalize(pose[3:])
+        pose[3:] /= np.linalg.norm(pose[3:])
         if pose[3] < 0:
             pose[3:] *= -1
         return pose
