@@ -2,8 +2,8 @@
 
 Layout conventions (see docs/conventions.md): robot states are 8-vectors
 ``[x, y, z, qw, qx, qy, qz, gripper]``, object poses 7-vectors ``[x, y, z, qw, qx, qy, qz]``.
-Quaternions within 1e-6 of unit norm are accepted as they are, within 1e-3 they are renormalized,
-beyond that they are rejected.
+Quaternions within 1e-12 of unit norm are kept bit for bit (so files round-trip exactly), within 1e-3
+they are renormalized, beyond that they are rejected.
 """
 
 from __future__ import annotations
@@ -56,7 +56,8 @@ def checked_quaternions(array: np.ndarray, name: str, error: type[InvalidInput] 
         index = tuple(int(i) for i in np.argwhere(deviation > QUATERNION_RENORMALIZE_TOL)[0])
         raise error(f"{name}: quaternion at index {index} has norm {norms[index]:.6g}, expected 1 "
                     f"(accepted within {QUATERNION_RENORMALIZE_TOL:g})")
-    array[..., QUATERNION_SLICE] = quaternions / norms[..., None]
+    off = deviation > 1e-12
+    array[off, QUATERNION_SLICE] = quaternions[off] / norms[off][:, None]
     return array
 
 
