@@ -1,0 +1,195 @@
+"""A skill: its TP-HSMM Θ learned from demonstrations, reproduction for a new situation, skill files.
+
+    grasp = Skill.learn("grasp", demos, frames=["cap"], n_components=28, seed=0, branches=4)
+    rep = grasp.reproduce(State(robot, {"cap": cap_pose}), goal=goal_robot_state)
+    rep.poses          # (T, 8) smooth reference for the impedance controller
+    grasp.save("grasp.skill"); Skill.load("grasp.skill")
+
+Reproduction (paper §V-A, math.md §13): frames from the observed state → global Gaussians (eq. (1)) →
+modified Viterbi with only the first and last observation (eq. (3)) → Riemannian LQT (§V-A.2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from skillseq import archive, validation
+from skillseq.demonstration import Demonstration
+from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile, UnknownFrame
+from skillseq.geometry import frames as frame_ops
+from skillseq.models.learning import LearningResult, learn_tphsmm
+from skillseq.models.tphsmm import TPHSMM, model_from_record, model_to_record
+from skillseq.planning import lqt
+from skillseq.planning.viterbi import Segment, hsmm_viterbi
+from skillseq.state import RESERVED_FRAMES, State
+from skillseq.stats import gaussian
+
+FILE_KIND = "skill"
+FILE_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Reproduction:
+    """A reproduced skill: the most likely components and the LQT reference through them.
+
+    Attributes:
+        components: ``(T,)`` s*, the component at every step.
+        segments: s* run-length encoded: ``(component, start, stop)`` with ``stop`` exclusive.
+        poses: ``(T, 8)`` reference robot states; velocities: ``(T, 7)`` tangent velocities.
+        means, covariances: ``(T, 8)``, ``(T, 7, 7)`` the tracked global Gaussians of s*.
+        log_likelihood: log-probability of s* with the first and last observations (eq. (3)).
+        tracking: the full :class:`skillseq.planning.lqt.LQTResult` (controls, gains).
+    """
+
+    components: np.ndarray
+    segments: list[Segment]
+    poses: np.ndarray
+    velocities: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    log_likelihood: float
+    tracking: lqt.LQTResult
+
+
+@dataclass(frozen=True, eq=False)
+class Skill:
+    """A learned skill: name, TP-HSMM Θ, sampling period and the options it was learned with."""
+
+    name: str
+    model: TPHSMM
+    dt: float = 0.02
+    info: dict = field(default_factory=dict)
+    training: LearningResult | None = field(default=None, repr=False)
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        """The task parameters TP_a (frame names)."""
+        return self.model.frames
+
+    @classmethod
+    def learn(cls, name: str, demonstrations: Sequence[Demonstration], frames: Sequence[str], n_components: int,
+              seed: int = 0, branches: int = 1, on_iteration: Callable[[int, float], None] | None = None,
+              **options) -> Skill:
+        """Learn the TP-HSMM of a skill from demonstrations (math.md §6).
+
+        Args:
+            name: the skill's name (e.g. ``"grasp"``).
+            demonstrations: at least one :class:`Demonstration`; all must share ``dt`` and hold every
+                object frame.
+            frames: task parameters TP_a: object names, ``"r"`` (robot start pose), ``"g"`` (world).
+            n_components: K.
+            seed: seeds every random choice (same seed, same model).
+            branches: number of skill instances B (1: k-bins initialization, > 1: k-means++).
+            on_iteration: progress callback ``(iteration, log_likelihood)``.
+            options: passed to :func:`skillseq.models.learning.learn_tphsmm` (``max_iterations``, ``tol``,
+                ``regularization``, ``min_duration_std``).
+        """
+        frames = _checked_frames(frames, demonstrations, n_components, branches)
+        dt = demonstrations[0].dt
+        for index, demo in enumerate(demonstrations):
+            if abs(demo.dt - dt) > 1e-12:
+                raise InvalidDemonstration(f"demonstration {index}: dt = {demo.dt} differs from demonstration 0 "
+                                           f"(dt = {dt}); resample them to one rate")
+        local_points = [local_trajectories(demo, frames) for demo in demonstrations]
+        training = learn_tphsmm(local_points, frames, n_components, seed=seed, branches=branches, skill_name=name,
+                                on_iteration=on_iteration, **options)
+        info = {"n_demonstrations": len(demonstrations), "n_components_requested": int(n_components),
+                "branches": int(branches), "seed": int(seed),
+                "labels": sorted({demo.label for demo in demonstrations if demo.label is not None})}
+        return cls(name=name, model=training.model, dt=dt, info=info, training=training)
+
+    def global_gaussians(self, state: State) -> tuple[np.ndarray, np.ndarray]:
+        """World Gaussians ``(K, 8)``, ``(K, 7, 7)`` of all components for the frames observed in ``state``."""
+        return self.model.global_gaussians(state.frame_poses(self.frames))
+
+    def reproduce(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
+                  restrict_final: bool = True, **lqt_options) -> Reproduction:
+        """Reproduce the skill from ``state`` to ``goal`` (paper §V-A, math.md §13).
+
+        Args:
+            state: the observed system state (robot and the objects of :attr:`frames`).
+            goal: desired final robot state ``(8,)``; None plans with the first observation only and ends
+                in the most likely final component.
+            horizon: number of steps T (default: the mean demonstration length T̄).
+            restrict_final: end s* in a final component (math.md §9).
+            lqt_options: passed to :func:`skillseq.planning.lqt.track` (``control_weight``, ...).
+        """
+        horizon = self.model.mean_length if horizon is None else int(horizon)
+        means, covariances = self.global_gaussians(state)
+        log_emission = observation_log_emission(means, covariances, state.robot, goal, horizon)
+        log_init, log_trans, log_exit = self.model.log_parameters()
+        plan = hsmm_viterbi(log_emission, log_init, log_trans, log_exit, self.model.duration_log_pmf(horizon),
+                            restrict_final=restrict_final)
+        lqt_options.setdefault("dt", self.dt)
+        tracking = lqt.track(means[plan.path], covariances[plan.path], state.robot, **lqt_options)
+        return Reproduction(components=plan.path, segments=plan.segments, poses=tracking.poses,
+                            velocities=tracking.velocities, means=means[plan.path],
+                            covariances=covariances[plan.path], log_likelihood=plan.score, tracking=tracking)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the skill file (skillseq archive of kind ``"skill"``; atomic, no pickle)."""
+        model_header, arrays = model_to_record(self.model)
+        header = {"name": self.name, "dt": self.dt, "info": self.info, "model": model_header}
+        path = Path(path)
+        archive.write_archive(path, FILE_KIND, FILE_VERSION, header, arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Skill:
+        """Read a skill file; corrupt, truncated, foreign or newer files raise :class:`InvalidModelFile`."""
+        header, arrays = archive.read_archive(path, FILE_KIND, FILE_VERSION)
+        try:
+            model = model_from_record(header["model"], arrays, f"{path}")
+            return cls(name=str(header["name"]), model=model, dt=float(header["dt"]), info=dict(header["info"]))
+        except KeyError as exc:
+            raise InvalidModelFile(f"{path}: skill header lacks the field {exc}") from None
+        except InvalidInput as exc:
+            raise InvalidModelFile(str(exc)) from None
+
+
+def local_trajectories(demo: Demonstration, frames: Sequence[str]) -> np.ndarray:
+    """The demonstration seen from each frame at its start: ``f_{X_p}⁻¹(ξ_t)``, shape ``(T, P, 8)`` (math.md §6.2)."""
+    return np.stack([frame_ops.to_local(demo.frame_pose(name, 0), demo.robot) for name in frames], axis=1)
+
+
+def observation_log_emission(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
+                             goal: np.ndarray | None, horizon: int) -> np.ndarray:
+    """Emission table of eq. (3) with missing observations: ``(T, K)``, zero except the first row
+    (``log N(ξ_1 | μ̂_k, Σ̂_k)``) and, with a goal, the last row (``log N(ξ_T | μ̂_k, Σ̂_k)``)."""
+    if horizon < 1:
+        raise InvalidInput(f"horizon: must be at least 1 step, got {horizon}")
+    table = np.zeros((horizon, len(means)))
+    table[0] += gaussian.log_density_table(np.asarray(start)[None], means, covariances)[0]
+    if goal is not None:
+        goal = validation.robot_states(goal, "goal", ndim=1)
+        table[-1] += gaussian.log_density_table(goal[None], means, covariances)[0]
+    return table
+
+
+def _checked_frames(frames: Sequence[str], demonstrations: Sequence[Demonstration], n_components: int,
+                    branches: int) -> tuple[str, ...]:
+    if isinstance(frames, str):
+        frames = [frames]
+    frames = tuple(frames)
+    if not frames:
+        raise InvalidInput("frames: a skill needs at least one frame (an object name, 'r' or 'g')")
+    if len(set(frames)) != len(frames):
+        raise InvalidInput(f"frames: {list(frames)} names a frame twice")
+    if not demonstrations:
+        raise InvalidDemonstration("demonstrations: none given")
+    if not isinstance(n_components, (int, np.integer)) or n_components < 1:
+        raise InvalidInput(f"n_components: must be a positive integer, got {n_components!r}")
+    if not isinstance(branches, (int, np.integer)) or not 1 <= branches <= n_components:
+        raise InvalidInput(f"branches: must be an integer in 1..n_components={n_components}, got {branches!r}")
+    for index, demo in enumerate(demonstrations):
+        if not isinstance(demo, Demonstration):
+            raise InvalidDemonstration(f"demonstration {index}: expected a skillseq.Demonstration, got {type(demo).__name__}")
+        missing = [name for name in frames if name not in RESERVED_FRAMES and name not in demo.objects]
+        if missing:
+            raise UnknownFrame(f"demonstration {index}: frame(s) {missing} are not among its objects "
+                               f"{sorted(demo.objects)} (nor 'r'/'g')")
+    return frames
