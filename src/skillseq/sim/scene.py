@@ -5,8 +5,8 @@ World frame ``g``: origin at the robot base, x forward, y to the robot's left, z
 ====================  ==========================================================================
 inspection platform   box, top at z = 0.04, x ∈ [0.38, 0.62], y ∈ [−0.16, 0.16]; its left (+y) and
                       right (−y) edges are where caps are re-oriented, translated to and side-grasped
-assembly station      block at (0.45, −0.40), top z = 0.07, with a square hole (half-width 16 mm,
-                      30 mm deep) that takes the peg
+assembly station      block at (0.45, −0.40), top z = 0.07, with a square hole (half-width 12 mm,
+                      40 mm deep, 6 mm chamfer) that takes the peg
 container             open box at (0.28, 0.42), inner 0.18 × 0.18 m, walls 0.10 m high
 cap ``c``             octagonal metal cup, 48 mm across flats, 50 mm tall, a 36 mm blind hole
                       from below (fits over the peg), ≈ 0.11 kg
@@ -67,8 +67,9 @@ class CellLayout:
     station_center: tuple[float, float] = (0.45, -0.40)
     station_half: float = 0.05
     station_top: float = 0.07
-    hole_half: float = 0.016
-    hole_depth: float = 0.03
+    hole_half: float = 0.012        # 1 mm clearance around the peg: it stands straight in it
+    hole_depth: float = 0.04
+    hole_chamfer: float = 0.006
     container_center: tuple[float, float] = (0.28, 0.42)
     container_inner_half: float = 0.09
     container_wall: float = 0.01
@@ -242,18 +243,27 @@ def _add_fixtures(spec: mujoco.MjSpec, layout: CellLayout) -> None:
     for name, sign in (("left", 1), ("right", -1)):
         _box(wb, f"platform_edge_{name}", [px, py + sign * (hy - 0.004), top + 0.0005], [hx, 0.004, 0.0005],
              [0.95, 0.75, 0.1, 1], contype=0, conaffinity=0, group=1)
-    # assembly station: a block with a square hole made of four walls around it and a floor piece
+    # assembly station: a block with a square hole made of walls around it on a base block; the
+    # hole's mouth is chamfered (a 45° funnel, `chamfer` wide) so that a peg a few mm off still slides in
     sx, sy = layout.station_center
-    s, hh, depth, st = layout.station_half, layout.hole_half, layout.hole_depth, layout.station_top
+    s, hh, depth, st, c = (layout.station_half, layout.hole_half, layout.hole_depth, layout.station_top,
+                           layout.hole_chamfer)
     grey = [0.55, 0.55, 0.58, 1]
     base_top = st - depth
     _box(wb, "station_base", [sx, sy, base_top / 2], [s, s, base_top / 2], grey)
-    wall = (s - hh) / 2
-    zc, zh = base_top + depth / 2, depth / 2
-    _box(wb, "station_px", [sx + hh + wall, sy, zc], [wall, s, zh], grey)
-    _box(wb, "station_nx", [sx - hh - wall, sy, zc], [wall, s, zh], grey)
-    _box(wb, "station_py", [sx, sy + hh + wall, zc], [hh, wall, zh], grey)
-    _box(wb, "station_ny", [sx, sy - hh - wall, zc], [hh, wall, zh], grey)
+    for level, inner, z0, z1 in (("low", hh, base_top, st - c), ("high", hh + c, st - c, st)):
+        wall, zc, zh = (s - inner) / 2, (z0 + z1) / 2, (z1 - z0) / 2
+        _box(wb, f"station_{level}_px", [sx + inner + wall, sy, zc], [wall, s, zh], grey)
+        _box(wb, f"station_{level}_nx", [sx - inner - wall, sy, zc], [wall, s, zh], grey)
+        _box(wb, f"station_{level}_py", [sx, sy + inner + wall, zc], [inner, wall, zh], grey)
+        _box(wb, f"station_{level}_ny", [sx, sy - inner - wall, zc], [inner, wall, zh], grey)
+    plate = 0.0015  # half-thickness of the chamfer plates; their inner face is the 45° slope
+    r = hh + c / 2 + plate / np.sqrt(2)
+    for name, angle in (("px", 0.0), ("py", np.pi / 2), ("nx", np.pi), ("ny", -np.pi / 2)):
+        g = _box(wb, f"station_chamfer_{name}", [sx + r * np.cos(angle), sy + r * np.sin(angle), st - c / 2],
+                 [plate, hh + c, c / np.sqrt(2)], grey)
+        # tilt the plate by 45° about its long (tangential) axis, leaning outwards, then turn it to its side
+        g.quat = list(quaternion.multiply(rotation_about("z", angle), rotation_about("y", -np.pi / 4)))
     # container: floor and four walls
     cx, cy = layout.container_center
     ci, cw, ch = layout.container_inner_half, layout.container_wall, layout.container_height
@@ -328,6 +338,7 @@ def build_spec(layout: CellLayout = DEFAULT_LAYOUT) -> mujoco.MjSpec:
     opt.impratio = 10.0
     opt.iterations = 50
     opt.ls_iterations = 20
+    # (MuJoCo 4 generates several contact points between flat convex faces by default: multi-CCD)
     _add_visuals(spec)
     _add_fixtures(spec, layout)
     _add_cap(spec, layout)
