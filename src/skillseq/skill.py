@@ -21,6 +21,7 @@ from skillseq import archive, validation
 from skillseq.demonstration import Demonstration
 from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile, UnknownFrame
 from skillseq.geometry import frames as frame_ops
+from skillseq.models.conditions import ConditionModels, conditions_from_record, conditions_to_record, learn_conditions
 from skillseq.models.learning import LearningResult, learn_tphsmm
 from skillseq.models.tphsmm import TPHSMM, model_from_record, model_to_record
 from skillseq.planning import lqt
@@ -57,13 +58,16 @@ class Reproduction:
 
 @dataclass(frozen=True, eq=False)
 class Skill:
-    """A learned skill: name, TP-HSMM Θ, sampling period and the options it was learned with."""
+    """A learned skill: name, TP-HSMM Θ, sampling period, the options it was learned with and its condition
+    models Γ (precondition, final condition, effect; math.md §7), which sequencing needs (None for a
+    skill built from a bare model)."""
 
     name: str
     model: TPHSMM
     dt: float = 0.02
     info: dict = field(default_factory=dict)
     training: LearningResult | None = field(default=None, repr=False)
+    conditions: ConditionModels | None = field(default=None, repr=False)
 
     @property
     def frames(self) -> tuple[str, ...]:
@@ -74,7 +78,8 @@ class Skill:
     def learn(cls, name: str, demonstrations: Sequence[Demonstration], frames: Sequence[str], n_components: int,
               seed: int = 0, branches: int = 1, on_iteration: Callable[[int, float], None] | None = None,
               **options) -> Skill:
-        """Learn the TP-HSMM of a skill from demonstrations (math.md §6).
+        """Learn the TP-HSMM of a skill from demonstrations (math.md §6), then its condition models Γ from the
+        demonstrations' first and last states and decoded component sequences (§7).
 
         Args:
             name: the skill's name (e.g. ``"grasp"``).
@@ -100,7 +105,11 @@ class Skill:
         info = {"n_demonstrations": len(demonstrations), "n_components_requested": int(n_components),
                 "branches": int(branches), "seed": int(seed),
                 "labels": sorted({demo.label for demo in demonstrations if demo.label is not None})}
-        return cls(name=name, model=training.model, dt=dt, info=info, training=training)
+        conditions = learn_conditions([demo.state_at(0) for demo in demonstrations],
+                                      [demo.state_at(-1) for demo in demonstrations],
+                                      [sequence[0] for sequence in training.sequences],
+                                      [sequence[-1] for sequence in training.sequences], frames)
+        return cls(name=name, model=training.model, dt=dt, info=info, training=training, conditions=conditions)
 
     def global_gaussians(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """World Gaussians ``(K, 8)``, ``(K, 7, 7)`` of all components for the frames observed in ``state``."""
@@ -134,6 +143,9 @@ class Skill:
         """Write the skill file (skillseq archive of kind ``"skill"``; atomic, no pickle)."""
         model_header, arrays = model_to_record(self.model)
         header = {"name": self.name, "dt": self.dt, "info": self.info, "model": model_header}
+        if self.conditions is not None:
+            header["conditions"], condition_arrays = conditions_to_record(self.conditions)
+            arrays.update(condition_arrays)
         path = Path(path)
         archive.write_archive(path, FILE_KIND, FILE_VERSION, header, arrays)
         return path
@@ -144,7 +156,12 @@ class Skill:
         header, arrays = archive.read_archive(path, FILE_KIND, FILE_VERSION)
         try:
             model = model_from_record(header["model"], arrays, f"{path}")
-            return cls(name=str(header["name"]), model=model, dt=float(header["dt"]), info=dict(header["info"]))
+            conditions = None
+            if "conditions" in header:
+                conditions = conditions_from_record(header["conditions"], arrays, f"{path}")
+                conditions.check(model.initial_components, model.final_components, f"{path}")
+            return cls(name=str(header["name"]), model=model, dt=float(header["dt"]), info=dict(header["info"]),
+                       conditions=conditions)
         except KeyError as exc:
             raise InvalidModelFile(f"{path}: skill header lacks the field {exc}") from None
         except InvalidInput as exc:
