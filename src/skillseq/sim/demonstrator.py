@@ -366,7 +366,8 @@ def generate_demonstrations(skill: str, count: int, seed: int, out_dir: str | Pa
     Each demonstration comes from its own seed (derived from ``seed``); a demonstration whose
     scripted execution fails its success predicate is discarded and another seed drawn, up to
     ``max_attempts_factor · count`` attempts. With ``out_dir`` they are written by
-    ``skillseq.save_demonstrations``. Returns ``skillseq.Demonstration`` objects. Shows a tqdm
+    ``skillseq.save_demonstrations`` to ``out_dir/<skill>.demos`` (``skillseq.load_demonstrations(out_dir)``
+    reads them back). Returns ``skillseq.Demonstration`` objects. Shows a tqdm
     progress bar when ``progress``.
     """
     from tqdm import tqdm
@@ -390,7 +391,9 @@ def generate_demonstrations(skill: str, count: int, seed: int, out_dir: str | Pa
     if len(demos) < count:
         raise RuntimeError(f"only {len(demos)} of {count} {skill} demonstrations succeeded in {attempt} attempts")
     if out_dir is not None:
-        from skillseq.demonstration import save_demonstrations
+        from skillseq.demonstration import FILE_SUFFIX, save_demonstrations
 
-        save_demonstrations(out_dir, demos)
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        save_demonstrations(out / f"{skill}{FILE_SUFFIX}", demos)
     return demos

@@ -1,0 +1,57 @@
+"""The Environment (observe/track) drives the cell; replaying a recording through it reproduces it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skillseq.sim.demonstrator import ScriptedDemonstrator, generate_demonstrations
+from skillseq.sim.environment import SimEnvironment
+from skillseq.sim.predicates import grasped_and_lifted
+
+
+def test_observe_returns_state_with_noisy_objects():
+    env = SimEnvironment(seed=4, cap_state="standing")
+    state = env.observe()
+    assert state.robot.shape == (8,) and set(state.objects) == {"cap", "peg"}
+    np.testing.assert_allclose(state.robot, env.cell.robot_state())
+    error = np.linalg.norm(state.objects["cap"][:3] - env.cell.object_pose("cap")[:3])
+    assert 0 < error < 0.05
+    exact = SimEnvironment(seed=4, cap_state="standing", position_noise=0.0, orientation_noise=0.0)
+    np.testing.assert_allclose(exact.observe().objects["cap"], exact.cell.object_pose("cap"), atol=1e-12)
+
+
+def test_track_rejects_bad_references():
+    env = SimEnvironment(seed=0)
+    with pytest.raises(ValueError):
+        env.track(np.zeros((5, 7)))
+    far = np.repeat(env.cell.robot_state()[None], 3, axis=0)
+    far[:, 0] += 0.2
+    with pytest.raises(ValueError):
+        env.track(far)
+
+
+def test_replaying_a_recorded_grasp_through_track_grasps():
+    """The recorded robot states of a scripted grasp, used as the reference from the same start,
+    grasp and lift the cap again: the measured gripper width maps to a real squeeze."""
+    demonstrator = ScriptedDemonstrator()
+    recording = demonstrator.demonstrate("grasp", "top", seed=5)
+    assert recording.success
+    # same precondition again, then replay through the Environment's track()
+    replay = ScriptedDemonstrator()
+    rng = np.random.default_rng(5)
+    replay.prepare("grasp", "top", rng)
+    env = SimEnvironment(seed=0)
+    env.cell, env.controller = replay.cell, replay.controller
+    result = env.track(recording.robot)
+    assert result.max_error < 0.02
+    assert grasped_and_lifted(env.cell, "cap", recording.objects["cap"][0, 2])
+
+
+def test_generate_demonstrations_writes_a_loadable_file(tmp_path):
+    ss = pytest.importorskip("skillseq")
+    demos = generate_demonstrations("pick", count=2, seed=0, out_dir=tmp_path, progress=False)
+    assert len(demos) == 2 and all(isinstance(d, ss.Demonstration) for d in demos)
+    loaded = ss.load_demonstrations(tmp_path)
+    assert len(loaded) == 2
+    np.testing.assert_array_equal(loaded[0].robot, demos[0].robot)
