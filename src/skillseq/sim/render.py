@@ -110,3 +110,19 @@ class VideoRecorder:
 
 
 StepHook = Callable[[Cell], None]
+
+
+def record_scripted_task(sequence: str, seed: int, path: str | Path, fps: int = 25, width: int = 640,
+                         height: int = 480) -> tuple[Path, bool]:
+    """Run the scripted task ``sequence`` (e.g. 'a2') from ``seed`` and write its video to ``path``
+    (MP4 or GIF by suffix). Returns the path and whether the task succeeded."""
+    from skillseq.sim.demonstrator import ScriptedDemonstrator
+    from skillseq.sim.tasks import run_scripted_task
+
+    demonstrator = ScriptedDemonstrator()
+    recorder = VideoRecorder(demonstrator.cell, fps=fps, width=width, height=height)
+    run = run_scripted_task(sequence, seed, hook=recorder.callback, demonstrator=demonstrator)
+    # a short still at the end so that the result can be seen
+    for _ in range(fps):
+        recorder.frames.append(recorder.frames[-1])
+    return recorder.save(path), bool(run.verdict)

@@ -233,7 +233,7 @@ def _add_fixtures(spec: mujoco.MjSpec, layout: CellLayout) -> None:
     floor = wb.add_geom()
     floor.name = "floor"
     floor.type = mujoco.mjtGeom.mjGEOM_PLANE
-    floor.size = [1.5, 1.5, 0.05]
+    floor.size = [3.0, 3.0, 0.05]
     floor.material = "floor"
     px, py = layout.platform_center
     hx, hy = layout.platform_half
@@ -284,10 +284,17 @@ def _add_visuals(spec: mujoco.MjSpec) -> None:
     tex.rgb1 = [0.62, 0.62, 0.60]
     tex.rgb2 = [0.55, 0.55, 0.53]
     tex.width = tex.height = 512
+    sky = spec.add_texture()
+    sky.name = "sky"
+    sky.type = mujoco.mjtTexture.mjTEXTURE_SKYBOX
+    sky.builtin = mujoco.mjtBuiltin.mjBUILTIN_GRADIENT
+    sky.rgb1 = [0.85, 0.88, 0.92]
+    sky.rgb2 = [0.45, 0.5, 0.58]
+    sky.width = sky.height = 256
     mat = spec.add_material()
     mat.name = "floor"
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor"
-    mat.texrepeat = [8, 8]
+    mat.texrepeat = [16, 16]
     mat.reflectance = 0.0
     for name, rgba, spec_ in (("cap_metal", [0.78, 0.74, 0.62, 1], 0.8), ("peg_metal", [0.45, 0.5, 0.58, 1], 0.8)):
         m = spec.add_material()
@@ -314,7 +321,7 @@ def _add_visuals(spec: mujoco.MjSpec) -> None:
     spec.visual.global_.offheight = 960
     cam = spec.worldbody.add_camera()
     cam.name = "cell"
-    eye, target = np.array([1.55, -0.62, 1.0]), np.array([0.36, 0.0, 0.18])
+    eye, target = np.array([1.42, -0.58, 1.02]), np.array([0.33, 0.02, 0.24])
     cam.pos = list(eye)
     cam.quat = list(_look_at(eye, target))
     cam.fovy = 45.0
