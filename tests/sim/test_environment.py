@@ -41,8 +41,7 @@ def test_replaying_a_recorded_grasp_through_track_grasps():
     replay = ScriptedDemonstrator()
     rng = np.random.default_rng(5)
     replay.prepare("grasp", "top", rng)
-    env = SimEnvironment(seed=0)
-    env.cell, env.controller = replay.cell, replay.controller
+    env = SimEnvironment.wrap(replay.cell, replay.controller)
     result = env.track(recording.robot)
     assert result.max_error < 0.02
     assert grasped_and_lifted(env.cell, "cap", recording.objects["cap"][0, 2])

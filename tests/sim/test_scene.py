@@ -70,3 +70,12 @@ def test_png_of_the_cell(tmp_path):
     image = iio.imread(path)
     assert image.shape == (240, 320, 3)
     assert image.std() > 10  # not a blank frame
+
+
+def test_cap_centre_of_mass_matches_grasp_geometry():
+    from skillseq.sim.skills import cap_com_offset
+
+    model = scene.build_model()
+    com = model.body_ipos[model.body("cap").id]
+    assert abs(com[0]) < 1e-9 and abs(com[1]) < 1e-9
+    assert com[2] == pytest.approx(cap_com_offset(), abs=5e-4)

@@ -249,10 +249,6 @@ SCRIPTS: dict[str, Callable[[Cell, str, np.random.Generator], list[Waypoint]]] =
     "attach": script_attach, "insert": script_insert, "drop": script_drop,
 }
 
-#: Skills that start with the robot free (from a random start pose); the others continue from the
-#: end of their prerequisite.
-FREE_START = {("grasp", "top"), ("grasp", "side"), ("grasp", "flat_left"), ("grasp", "flat_right"), ("pick", "peg")}
-
 #: Prerequisite scripted skills reaching each instance's precondition (run unrecorded).
 PREREQUISITES: dict[tuple[str, str], tuple[tuple[str, str], ...]] = {
     ("re_orient", "flat_left"): (("grasp", "flat_left"),),

@@ -66,6 +66,19 @@ class SimEnvironment:
         self.cell.reset(initial if initial is not None else
                         sample_initial_state(rng, layout, cap_state=cap_state, defective=defective))
 
+    @classmethod
+    def wrap(cls, cell: Cell, controller: ImpedanceController | None = None, seed: int = 0,
+             position_noise: float = POSITION_NOISE, orientation_noise: float = ORIENTATION_NOISE,
+             hook: StepHook | None = None) -> SimEnvironment:
+        """An environment around an existing, already reset ``cell`` (e.g. one a scripted
+        demonstrator has brought into a skill's precondition), without resetting it."""
+        env = cls.__new__(cls)
+        env.cell = cell
+        env.controller = controller or ImpedanceController(cell)
+        env.hook = hook
+        env.perception = Perception(cell, np.random.default_rng(seed), position_noise, orientation_noise)
+        return env
+
     def observe(self):
         """Current ``skillseq.State``: exact robot state (8,), noisy cap and peg poses (7,)."""
         from skillseq.state import State

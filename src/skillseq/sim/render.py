@@ -10,7 +10,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from collections.abc import Callable, Iterable  # noqa: E402
+from collections.abc import Iterable  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import mujoco  # noqa: E402
@@ -108,8 +108,6 @@ class VideoRecorder:
         self._renderer.close()
         return write_video(self.frames, path, self.fps)
 
-
-StepHook = Callable[[Cell], None]
 
 
 def record_scripted_task(sequence: str, seed: int, path: str | Path, fps: int = 25, width: int = 640,
