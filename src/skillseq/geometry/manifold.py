@@ -50,12 +50,13 @@ def quat_log(q: np.ndarray) -> np.ndarray:
     ``θ = atan2(‖v‖, w) ∈ [0, π/2]``, ``Log_e(q) = θ v / ‖v‖`` (→ ``v / w`` as ``‖v‖ → 0``).
     """
     q = np.asarray(q, dtype=float)
-    q = np.where(q[..., :1] < 0, -q, q)
     w, v = q[..., :1], q[..., 1:]
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
-    theta = np.arctan2(s, w)
+    sign = np.where(w < 0, -1.0, 1.0)              # double cover: the hemisphere with w ≥ 0
+    w, v = sign * w, sign * v
+    s = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
     small = s < 1e-12
-    scale = np.where(small, 1.0 / np.where(w > 0, w, 1.0), theta / np.where(small, 1.0, s))
+    # θ/s with θ = atan2(s, w); → 1/w as s → 0 (w → 1 there)
+    scale = np.where(small, 1.0 / np.maximum(w, 1e-300), np.arctan2(s, w) / np.where(small, 1.0, s))
     return scale * v
 
 

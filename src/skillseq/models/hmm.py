@@ -34,6 +34,8 @@ def forward_backward(log_emission: np.ndarray, lengths: np.ndarray, init: np.nda
 
     ``ℓα_1(k) = log π_k + log b_k(1)``, ``ℓα_t(k) = log b_k(t) + logsumexp_h(ℓα_{t−1}(h) + log a_hk)``;
     ``ℓβ_T(k) = 0``, ``ℓβ_t(h) = logsumexp_k(log a_hk + log b_k(t+1) + ℓβ_{t+1}(k))``.
+    Every logsumexp is exact (shifted per destination), and runs over the nonzero transitions only,
+    so a left-right chain costs O(K) per step instead of O(K²).
 
     Args:
         log_emission: ``(M, T, K)`` log b_k(t) (values past a sequence's length are ignored).
@@ -42,42 +44,53 @@ def forward_backward(log_emission: np.ndarray, lengths: np.ndarray, init: np.nda
     """
     n_sequences, horizon, n_states = log_emission.shape
     lengths = np.asarray(lengths)
-    log_init, log_trans = log_probabilities(init), log_probabilities(trans)
+    forward_edges, backward_edges = _Edges(trans), _Edges(trans.T)
     log_alpha = np.empty_like(log_emission)
     log_beta = np.zeros_like(log_emission)
-    log_alpha[:, 0] = log_init + log_emission[:, 0]
+    log_alpha[:, 0] = log_probabilities(init) + log_emission[:, 0]
     for t in range(1, horizon):
-        log_alpha[:, t] = log_emission[:, t] + _log_matmul(log_alpha[:, t - 1], trans)
+        log_alpha[:, t] = log_emission[:, t] + forward_edges.propagate(log_alpha[:, t - 1])
     for t in range(horizon - 2, -1, -1):
-        backward = _log_matmul(log_emission[:, t + 1] + log_beta[:, t + 1], trans.T)
+        backward = backward_edges.propagate(log_emission[:, t + 1] + log_beta[:, t + 1])
         log_beta[:, t] = np.where((t < lengths - 1)[:, None], backward, 0.0)
     last = log_alpha[np.arange(n_sequences), lengths - 1]
     log_likelihood = logsumexp(last, axis=1)
     inside = np.arange(horizon)[None, :] < lengths[:, None]                           # (M, T)
     gamma = np.where(inside[..., None], np.exp(log_alpha + log_beta - log_likelihood[:, None, None]), 0.0)
-    has_successor = (np.arange(horizon - 1)[None, :] < (lengths - 1)[:, None])        # (M, T-1)
-    log_zeta = (log_alpha[:, :-1, :, None] + log_trans
-                + (log_emission[:, 1:] + log_beta[:, 1:])[:, :, None, :] - log_likelihood[:, None, None, None])
-    zeta = np.where(has_successor[..., None, None], np.exp(log_zeta), 0.0)
-    return Posteriors(gamma=gamma, transition_counts=zeta.sum(axis=(0, 1)), log_likelihood=log_likelihood)
+    # ζ_t(h, k) on the edges only: (M, T−1, E)
+    has_successor = (np.arange(horizon - 1)[None, :] < (lengths - 1)[:, None])
+    source, target = forward_edges.source, forward_edges.target
+    log_zeta = (log_alpha[:, :-1, source] + forward_edges.log_weight
+                + (log_emission[:, 1:] + log_beta[:, 1:])[:, :, target] - log_likelihood[:, None, None])
+    zeta = np.where(has_successor[..., None], np.exp(log_zeta), 0.0).sum(axis=(0, 1))
+    counts = np.zeros((n_states, n_states))
+    counts[source, target] = zeta
+    return Posteriors(gamma=gamma, transition_counts=counts, log_likelihood=log_likelihood)
 
 
-def _log_matmul(log_values: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """``log(exp(v) @ A)`` row-wise for ``v (M, K)``.
+class _Edges:
+    """The nonzero entries of a transition matrix, grouped by destination, for exact log-space products."""
 
-    Max-shifted per row, this is a matrix product instead of an (M, K, K) logsumexp. Where it underflows
-    to −inf although a finite term reaches the entry (all reaching terms below e⁻⁷⁴⁵ of the row's
-    maximum), that row is recomputed exactly by logsumexp.
-    """
-    shift = np.max(log_values, axis=1, keepdims=True)
-    shift = np.where(np.isfinite(shift), shift, 0.0)
-    with np.errstate(divide="ignore"):
-        result = np.log(np.exp(log_values - shift) @ matrix) + shift
-    reachable = (np.isfinite(log_values).astype(float) @ (matrix > 0)) > 0
-    underflow = np.flatnonzero(np.any(np.isneginf(result) & reachable, axis=1))
-    if len(underflow):
-        result[underflow] = logsumexp(log_values[underflow, :, None] + log_probabilities(matrix), axis=1)
-    return result
+    def __init__(self, matrix: np.ndarray) -> None:
+        target, source = np.nonzero(matrix.T)          # sorted by destination, then source
+        self.source, self.target = source, target
+        self.log_weight = np.log(matrix[source, target])
+        self.destinations, self.starts = np.unique(target, return_index=True)
+        self.group = np.repeat(np.arange(len(self.starts)), np.diff(np.append(self.starts, len(target))))
+        self.n_states = matrix.shape[0]
+
+    def propagate(self, log_values: np.ndarray) -> np.ndarray:
+        """``log(exp(v) @ A)`` row-wise for ``v (M, K)``: each destination is shifted by its own largest
+        term, so no reachable term underflows (a per-row shift would lose states whose mass is below
+        e⁻⁷⁴⁵ of the row's maximum, although later emissions can make them likely again)."""
+        terms = log_values[:, self.source] + self.log_weight                  # (M, E)
+        peak = np.maximum.reduceat(terms, self.starts, axis=1)
+        peak[~np.isfinite(peak)] = 0.0
+        summed = np.add.reduceat(np.exp(terms - peak[:, self.group]), self.starts, axis=1)
+        result = np.full((log_values.shape[0], self.n_states), -np.inf)
+        with np.errstate(divide="ignore"):
+            result[:, self.destinations] = np.log(summed) + peak
+        return result
 
 
 def viterbi(log_emission: np.ndarray, init: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, float]:

@@ -45,13 +45,13 @@ def sample_features(local_points: Sequence[np.ndarray]) -> np.ndarray:
 
 def kmeans_labels(features: np.ndarray, n_components: int, rng: np.random.Generator, restarts: int = 10,
                   max_iterations: int = 100) -> np.ndarray:
-    """k-means++ labels ``(N,)`` of ``features (N, D)``: the lowest-inertia of ``restarts`` seeded runs."""
-    best_labels, best_inertia = None, np.inf
-    for _ in range(restarts):
-        labels, inertia = _lloyd(features, _kmeanspp_centers(features, n_components, rng), max_iterations)
-        if inertia < best_inertia:
-            best_labels, best_inertia = labels, inertia
-    return best_labels
+    """k-means++ labels ``(N,)`` of ``features (N, D)``: the lowest-inertia of ``restarts`` seeded runs.
+
+    The restarts run side by side (one batched distance product per Lloyd iteration).
+    """
+    seeds = np.stack([_kmeanspp_centers(features, n_components, rng) for _ in range(restarts)])
+    labels, inertia = _lloyd(features, seeds, max_iterations)
+    return labels[int(np.argmin(inertia))]
 
 
 def _kmeanspp_centers(features: np.ndarray, n_components: int, rng: np.random.Generator) -> np.ndarray:
@@ -66,19 +66,38 @@ def _kmeanspp_centers(features: np.ndarray, n_components: int, rng: np.random.Ge
     return np.array(centers)
 
 
-def _lloyd(features: np.ndarray, centers: np.ndarray, max_iterations: int) -> tuple[np.ndarray, float]:
-    """Lloyd iterations from ``centers``; an empty cluster takes the sample farthest from its center."""
-    labels = np.full(len(features), -1)
+def _lloyd(features: np.ndarray, centers: np.ndarray, max_iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lloyd iterations of R runs at once from ``centers (R, K, D)`` → labels ``(R, N)``, inertia ``(R,)``.
+
+    An empty cluster takes the sample farthest from its center.
+    """
+    n_runs, n_clusters, _ = centers.shape
+    n_samples = len(features)
+    centers = centers.copy()
+    labels = np.full((n_runs, n_samples), -1)
+    squared_norms = np.sum(features**2, axis=1)
+    samples = np.arange(n_samples)
     for _ in range(max_iterations):
-        distances = np.sum((features[:, None, :] - centers[None]) ** 2, axis=2)
-        new_labels = np.argmin(distances, axis=1)
-        for k in range(len(centers)):
-            if not np.any(new_labels == k):
-                farthest = int(np.argmax(distances[np.arange(len(features)), new_labels]))
-                new_labels[farthest] = k
+        # ‖x − c‖² = ‖x‖² − 2 x·c + ‖c‖², the cross term of all runs as one (N, D) × (D, R·K) product
+        cross = (features @ centers.reshape(n_runs * n_clusters, -1).T).reshape(n_samples, n_runs, n_clusters)
+        distances = np.maximum(squared_norms[None, :, None] - 2.0 * np.swapaxes(cross, 0, 1)
+                               + np.sum(centers**2, axis=2)[:, None, :], 0.0)            # (R, N, K)
+        new_labels = np.argmin(distances, axis=2)
+        for run in range(n_runs):
+            counts = np.bincount(new_labels[run], minlength=n_clusters)
+            for empty in np.flatnonzero(counts == 0):
+                own = distances[run, samples, new_labels[run]]
+                farthest = int(np.argmax(np.where(counts[new_labels[run]] > 1, own, -1.0)))
+                counts[new_labels[run, farthest]] -= 1
+                new_labels[run, farthest] = empty
+                counts[empty] = 1
         if np.array_equal(new_labels, labels):
             break
         labels = new_labels
-        centers = np.array([features[labels == k].mean(axis=0) for k in range(len(centers))])
-    inertia = float(np.sum((features - centers[labels]) ** 2))
+        cluster = (labels + n_clusters * np.arange(n_runs)[:, None]).ravel()     # cluster id over all runs
+        sizes = np.bincount(cluster, minlength=n_runs * n_clusters)
+        sums = np.stack([np.bincount(cluster, weights=np.tile(column, n_runs), minlength=n_runs * n_clusters)
+                         for column in features.T], axis=1)
+        centers = (sums / sizes[:, None]).reshape(n_runs, n_clusters, -1)
+    inertia = np.sum((features[None] - centers[np.arange(n_runs)[:, None], labels]) ** 2, axis=(1, 2))
     return labels, inertia

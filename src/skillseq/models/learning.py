@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from skillseq.errors import NotEnoughData
-from skillseq.geometry import manifold
 from skillseq.models import hmm
 from skillseq.models.initialization import kbins_labels, kmeans_labels, sample_features
 from skillseq.models.tphsmm import TPHSMM, Provenance
@@ -26,6 +25,13 @@ from skillseq.stats import gaussian
 
 DEFAULT_MIN_DURATION_STD = 2.0
 """σ_min in time steps: σ_D = sqrt(var(D) + σ_min²) (math.md §6.5)."""
+
+
+TRANSITION_FLOOR = 1e-8
+"""HMM transitions below this are set to 0 after each M-step (rows renormalized)."""
+
+KARCHER_STEPS_PER_M_STEP = 3
+"""Gauss–Newton steps of the warm-started Karcher means in each M-step (a generalized EM step)."""
 
 
 class LearningWarning(UserWarning):
@@ -131,11 +137,15 @@ def _update_markov_chain(posteriors: hmm.Posteriors, init: np.ndarray, trans: np
     new_init = posteriors.gamma[:, 0].mean(axis=0)
     totals = posteriors.transition_counts.sum(axis=1, keepdims=True)
     new_trans = np.where(totals > 1e-12, posteriors.transition_counts / np.where(totals > 1e-12, totals, 1.0), trans)
+    # Transitions below 1e-8 cannot be estimated from a handful of demonstrations; dropping them keeps
+    # the E-step sparse (O(edges) per step) once a multi-branch model has found its structure.
+    new_trans[new_trans < TRANSITION_FLOOR] = 0.0
+    new_trans /= new_trans.sum(axis=1, keepdims=True)
     return new_init / new_init.sum(), new_trans
 
 
 def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple[np.ndarray, np.ndarray] | None,
-                    regularization: np.ndarray, karcher_iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+                    regularization: np.ndarray, karcher_iterations: int = KARCHER_STEPS_PER_M_STEP) -> tuple[np.ndarray, np.ndarray]:
     """Weighted Karcher means and covariances of all components in all frames.
 
     ``by_frame (P, N, 8)``, ``weights (K, N)`` → ``means (K, P, 8)``, ``covariances (K, P, 7, 7)``.
@@ -146,26 +156,16 @@ def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple[n
     dead = mass < 1e-8
     if previous is None and np.any(dead):
         raise NotEnoughData(f"initialization left component(s) {np.flatnonzero(dead).tolist()} without samples")
-    normalized = weights / np.where(dead, 1.0, mass)[:, None]
+    live = np.where(dead[:, None], 1.0, weights)           # dead rows get dummy weights, restored below
     n_frames = by_frame.shape[0]
     means = np.empty((n_components, n_frames, 8))
     covariances = np.empty((n_components, n_frames, 7, 7))
-    iterations = 100 if previous is None else karcher_iterations
     for p in range(n_frames):
-        points = by_frame[p]
-        if previous is None:
-            mean = points[np.argmax(normalized, axis=1)]
-        else:
-            mean = previous[0][:, p]
-        for _ in range(iterations):
-            step = np.einsum("kn,knd->kd", normalized, manifold.log(mean[:, None, :], points[None]))
-            mean = manifold.exp(mean, step)
-            if np.max(np.abs(step)) < 1e-10:
-                break
-        errors = manifold.log(mean[:, None, :], points[None])           # (K, N, 7)
-        covariance = np.einsum("kn,kni,knj->kij", normalized, errors, errors)
-        covariance = 0.5 * (covariance + np.swapaxes(covariance, -1, -2)) + np.diag(regularization[:7])
-        means[:, p], covariances[:, p] = mean, covariance
+        # a cold start converges fully; a warm start needs a few Gauss–Newton steps per M-step
+        initial = None if previous is None else previous[0][:, p]
+        iterations = 100 if previous is None else karcher_iterations
+        means[:, p] = gaussian.karcher_means(by_frame[p], live, initial, iterations, warn=previous is None)
+        covariances[:, p] = gaussian.weighted_covariances(by_frame[p], means[:, p], live, regularization)
     if previous is not None and np.any(dead):
         warnings.warn(f"component(s) {np.flatnonzero(dead).tolist()} received no weight; kept their parameters",
                       LearningWarning, stacklevel=3)

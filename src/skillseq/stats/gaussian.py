@@ -16,7 +16,8 @@ import warnings
 import numpy as np
 
 from skillseq.errors import NumericalError
-from skillseq.geometry import frames, manifold
+from skillseq.geometry import frames, manifold, quaternion
+from skillseq.geometry.manifold import ORIENTATION, POSITION
 
 TRAJECTORY_REGULARIZATION = np.array([1e-6] * 3 + [1e-5] * 3 + [1e-6])
 """Default per-coordinate variance floor of trajectory models: m², S³-rad², m (gripper)."""
@@ -103,17 +104,36 @@ def karcher_mean(points: np.ndarray, weights: np.ndarray | None = None, initial:
         The mean ``(n,)``. Warns (does not fail) when ``max_iterations`` is reached.
     """
     points = np.asarray(points, dtype=float)
-    weights = np.full(len(points), 1.0 / len(points)) if weights is None else np.asarray(weights, dtype=float)
-    weights = weights / weights.sum()
-    mean = points[np.argmax(weights)] if initial is None else np.asarray(initial, dtype=float)
+    weights = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=float)
+    initial = None if initial is None else np.asarray(initial, dtype=float)[None]
+    return karcher_means(points, weights[None], initial, max_iterations, tol)[0]
+
+
+def karcher_means(points: np.ndarray, weights: np.ndarray, initial: np.ndarray | None = None,
+                  max_iterations: int = 100, tol: float = 1e-10, warn: bool = True) -> np.ndarray:
+    """K weighted Karcher means of the same points at once (the M-step of EM).
+
+    ``points (N, n)``, ``weights (K, N)`` (each row normalized here), ``initial (K, n)`` (default: each
+    row's largest-weight point) → ``(K, n)``. Gauss–Newton as :func:`karcher_mean`, stopped when every
+    step is below ``tol``.
+    """
+    weights = np.asarray(weights, dtype=float)
+    weights = weights / weights.sum(axis=1, keepdims=True)
+    means = points[np.argmax(weights, axis=1)] if initial is None else np.array(initial, dtype=float)
+    # The Euclidean blocks have their weighted average as exact mean; only S³ needs Gauss–Newton.
+    means[:, POSITION] = weights @ points[:, POSITION]
+    means[:, 7:] = weights @ points[:, 7:]
+    orientations = points[:, ORIENTATION]
     for _ in range(max_iterations):
-        step = weights @ manifold.log(mean, points)
-        mean = manifold.exp(mean, step)
-        if np.linalg.norm(step) < tol:
-            return mean
-    warnings.warn(f"Karcher mean did not converge in {max_iterations} iterations (last step {np.linalg.norm(step):.2e})",
-                  RuntimeWarning, stacklevel=2)
-    return mean
+        relative = quaternion.multiply(quaternion.conjugate(means[:, None, ORIENTATION]), orientations[None])
+        step = np.einsum("kn,knd->kd", weights, manifold.quat_log(relative))
+        means[:, ORIENTATION] = quaternion.normalize(quaternion.multiply(means[:, ORIENTATION], manifold.quat_exp(step)))
+        if np.max(np.linalg.norm(step, axis=-1)) < tol:
+            return means
+    if warn:
+        warnings.warn(f"Karcher mean did not converge in {max_iterations} iterations "
+                      f"(last step {np.max(np.linalg.norm(step, axis=-1)):.2e})", RuntimeWarning, stacklevel=2)
+    return means
 
 
 def weighted_covariance(points: np.ndarray, mean: np.ndarray, weights: np.ndarray | None = None,
@@ -124,12 +144,19 @@ def weighted_covariance(points: np.ndarray, mean: np.ndarray, weights: np.ndarra
     coordinate (its first ``d`` entries are used) → ``(d, d)``.
     """
     points = np.asarray(points, dtype=float)
-    weights = np.full(len(points), 1.0 / len(points)) if weights is None else np.asarray(weights, dtype=float)
-    weights = weights / weights.sum()
-    errors = manifold.log(mean, points)
-    covariance = (errors * weights[:, None]).T @ errors
-    covariance = 0.5 * (covariance + covariance.T)
-    return covariance + np.diag(regularization_for(errors.shape[-1], regularization))
+    weights = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=float)
+    return weighted_covariances(points, np.asarray(mean, dtype=float)[None], weights[None], regularization)[0]
+
+
+def weighted_covariances(points: np.ndarray, means: np.ndarray, weights: np.ndarray,
+                         regularization: np.ndarray = TRAJECTORY_REGULARIZATION) -> np.ndarray:
+    """K weighted covariances of the same points about K means: ``(N, n)``, ``(K, n)``, ``(K, N)`` → ``(K, d, d)``."""
+    weights = np.asarray(weights, dtype=float)
+    weights = weights / weights.sum(axis=1, keepdims=True)
+    errors = manifold.log(means[:, None, :], points[None])                      # (K, N, d)
+    covariances = np.swapaxes(errors * weights[..., None], 1, 2) @ errors
+    covariances = 0.5 * (covariances + np.swapaxes(covariances, 1, 2))
+    return covariances + np.diag(regularization_for(errors.shape[-1], regularization))
 
 
 def fit(points: np.ndarray, weights: np.ndarray | None = None, regularization: np.ndarray = TRAJECTORY_REGULARIZATION,
