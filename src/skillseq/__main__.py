@@ -1,0 +1,7 @@
+"""``python -m skillseq``: the command line (:mod:`skillseq.cli`)."""
+
+import sys
+
+from skillseq.cli import main
+
+sys.exit(main())

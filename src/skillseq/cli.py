@@ -1,0 +1,135 @@
+"""The ``skillseq`` command line.
+
+    skillseq demo                                   the main job (see ``skillseq demo --help``)
+    skillseq learn DEMOS --name grasp --frames cap --components 28 -o grasp.skill
+    skillseq show grasp.skill                       a summary of a skill file
+
+Every command prints one line ``skillseq: error: ...`` and exits with status 2 on bad input
+(missing or corrupt files, unknown frames, wrong arguments), 1 on an internal failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from skillseq.errors import SkillseqError
+
+EXIT_BAD_INPUT = 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``skillseq`` console script; returns the exit status."""
+    parser = _parser()
+    arguments = parser.parse_args(argv)
+    if not hasattr(arguments, "run"):
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return arguments.run(arguments) or 0
+    except (SkillseqError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"skillseq: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="skillseq", description="Learn object-centric skills from demonstrations "
+                                     "and sequence them into tasks (TP-HSMM, modified Viterbi, Riemannian LQT).")
+    commands = parser.add_subparsers(title="commands", metavar="COMMAND")
+
+    demo = commands.add_parser("demo", help="run the main demonstration job and print its tables")
+    demo.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    demo.add_argument("--trials", type=int, default=10, help="reproductions per skill instance (default 10)")
+    demo.set_defaults(run=_demo)
+
+    learn = commands.add_parser("learn", help="learn a skill from a demonstrations file or directory")
+    learn.add_argument("demos", type=Path, help="a .demos file or a directory of them")
+    learn.add_argument("--name", required=True, help="name of the skill (e.g. grasp)")
+    learn.add_argument("--frames", required=True, nargs="+", help="task parameters: object names, r (robot), g (world)")
+    learn.add_argument("--components", type=int, required=True, help="number of components K")
+    learn.add_argument("--branches", type=int, default=1, help="number of skill instances B (default 1)")
+    learn.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    learn.add_argument("-o", "--output", type=Path, required=True, help="skill file to write")
+    learn.set_defaults(run=_learn)
+
+    show = commands.add_parser("show", help="print a summary of a skill file")
+    show.add_argument("skill", type=Path, help="a .skill file")
+    show.set_defaults(run=_show)
+    return parser
+
+
+def _learn(arguments: argparse.Namespace) -> int:
+    from skillseq.demonstration import load_demonstrations
+    from skillseq.skill import Skill
+    demos = load_demonstrations(arguments.demos)
+    start = time.perf_counter()
+    skill = Skill.learn(arguments.name, demos, arguments.frames, arguments.components, seed=arguments.seed,
+                        branches=arguments.branches)
+    skill.save(arguments.output)
+    print(f"learned '{skill.name}' from {len(demos)} demonstrations in {time.perf_counter() - start:.2f} s: "
+          f"{_summary(skill)} -> {arguments.output}")
+    return 0
+
+
+def _show(arguments: argparse.Namespace) -> int:
+    from skillseq.skill import Skill
+    skill = Skill.load(arguments.skill)
+    print(f"{arguments.skill}: skill '{skill.name}': {_summary(skill)}")
+    model = skill.model
+    print("| component | duration mean [steps] | duration std | successors | exit |")
+    print("|---|---|---|---|---|")
+    for k in range(model.n_components):
+        successors = ", ".join(f"{j} ({model.trans[k, j]:.2f})" for j in np.flatnonzero(model.trans[k]))
+        print(f"| {k} | {model.duration_mean[k]:.1f} | {model.duration_std[k]:.1f} | {successors or '-'} | "
+              f"{model.exit[k]:.2f} |")
+    return 0
+
+
+def _summary(skill) -> str:
+    model = skill.model
+    return (f"K = {model.n_components}, frames {list(model.frames)}, initial {model.initial_components.tolist()}, "
+            f"final {model.final_components.tolist()}, {model.n_edges} edges, mean length {model.mean_length} steps "
+            f"({model.mean_length * skill.dt:.2f} s)")
+
+
+def _demo(arguments: argparse.Namespace) -> int:
+    """Learn a two-branch grasp from synthetic demonstrations and reproduce it for new object poses."""
+    from skillseq import synthetic
+    from skillseq.geometry import frames, manifold
+    from skillseq.skill import Skill
+    from skillseq.state import State
+
+    instances = (synthetic.TOP, synthetic.SIDE)
+    demos = synthetic.approach_demonstrations(12, instances, seed=arguments.seed)
+    start = time.perf_counter()
+    skill = Skill.learn("grasp", demos, frames=["cap"], n_components=8, branches=2, seed=arguments.seed)
+    print(f"learned '{skill.name}' in {time.perf_counter() - start:.2f} s: {_summary(skill)}\n")
+    rng = np.random.default_rng(arguments.seed + 1)
+    print("| instance | trials | branch chosen right | final position error [mm] | final orientation error [deg] | "
+          "plan + LQT [ms] |")
+    print("|---|---|---|---|---|---|")
+    for instance in instances:
+        rows = []
+        for _ in range(arguments.trials):
+            cap, robot = synthetic.random_object_pose(rng), synthetic.random_start_state(rng)
+            goal = np.r_[frames.to_world(cap, instance.grasp), synthetic.CLOSED_WIDTH]
+            state = State(robot, {"cap": cap})
+            start = time.perf_counter()
+            reproduction = skill.reproduce(state, goal=goal)
+            elapsed = time.perf_counter() - start
+            # the right branch ends in the final component whose mean lies at this instance's grasp
+            means, _ = skill.global_gaussians(state)
+            final = skill.model.final_components
+            right_final = final[np.argmin(manifold.distance(means[final, :7], goal[:7]))]
+            end = reproduction.poses[-1]
+            rows.append((reproduction.components[-1] == right_final, np.linalg.norm(end[:3] - goal[:3]),
+                         manifold.orientation_angle(end[:7], goal[:7]), elapsed))
+        rows = np.array(rows, dtype=float)
+        print(f"| {instance.name} | {len(rows)} | {int(rows[:, 0].sum())}/{len(rows)} | {1e3 * rows[:, 1].mean():.2f} | "
+              f"{np.degrees(rows[:, 2]).mean():.2f} | {1e3 * np.median(rows[:, 3]):.1f} |")
+    return 0
