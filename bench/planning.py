@@ -1,7 +1,13 @@
-"""Timing of the planning step at the paper's model sizes (Table II single skills, Table III composed).
+"""Timing of the planning step at the paper's model sizes (Table II single skills, Table III composed):
+the modified Viterbi (s*) and the Riemannian LQT (u*), side by side as in Table II.
 
 Prints a markdown table; never asserts. Every timed quantity is one function ``time_<thing>(case) -> ms``
-listed in ``COLUMNS``; to add a column (e.g. LQT), write such a function and append it there.
+listed in ``COLUMNS``.
+
+LQT problems are shaped like a decoded s* of the row's size: K component means along a smooth 0.3 m
+path that turns the gripper by 1.5 rad, one component after the other with random durations (the last
+held twice as long), covariances with position std 1 cm, orientation std 0.05 S³-rad, gripper std 2 mm
+and random correlations, tracked with the library defaults.
 
 The models are synthetic but have the paper's structure: left-right chains and branches (one chain per
 branch), emissions only at the first and last step, Gaussian durations with μ_D = T / (components along
@@ -22,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from skillseq.models.durations import duration_log_pmf
-from skillseq.planning import hsmm_viterbi
+from skillseq.geometry import manifold, quaternion
+from skillseq.planning import hsmm_viterbi, lqt
 
 N_RUNS = 25
 
@@ -139,9 +146,47 @@ def time_viterbi(case: Case) -> float:
                                           case.log_duration))
 
 
-#: (column header, timing function); append e.g. ("LQT [ms]", time_lqt) to add a column.
+def component_sequence(n_components: int, n_steps: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Means ``(T, 8)``, covariances ``(T, 7, 7)`` of a synthetic decoded sequence, and a start ``(8,)``."""
+    rng = np.random.default_rng(seed)
+    start = np.concatenate([[0.45, 0.0, 0.35],
+                            quaternion.normalize(np.array([0.0, 1.0, 0.0, 0.0]) + 0.1 * rng.normal(size=4)), [0.04]])
+    direction = rng.normal(size=3)
+    direction *= 0.3 / np.linalg.norm(direction)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    bend = 0.05 * rng.normal(size=3)
+    s = (np.arange(n_components) + 1) / n_components
+    progress = 10 * s**3 - 15 * s**4 + 6 * s**5
+    means = np.empty((n_components, 8))
+    means[:, :3] = (start[:3] + progress[:, None] * direction + np.sin(np.pi * progress)[:, None] * bend
+                    + 0.002 * rng.normal(size=(n_components, 3)))
+    means[:, 3:7] = quaternion.multiply(start[3:7], manifold.quat_exp(0.5 * 1.5 * progress[:, None] * axis))
+    means[:, 7] = 0.04 * (1.0 - progress)
+    std = np.array([0.01] * 3 + [0.05] * 3 + [0.002])
+    covariances = np.empty((n_components, 7, 7))
+    for k in range(n_components):
+        mixing = 0.3 * rng.normal(size=(7, 7)) + np.eye(7)
+        raw = mixing @ mixing.T
+        scale = np.sqrt(np.diag(raw))
+        covariances[k] = raw / np.outer(scale, scale) * np.outer(std, std)
+    durations = rng.uniform(0.7, 1.3, n_components)
+    durations[-1] *= 2.0
+    ends = np.round(np.cumsum(durations) / durations.sum() * n_steps).astype(int)
+    sequence = np.minimum(np.searchsorted(ends, np.arange(n_steps), side="right"), n_components - 1)
+    return means[sequence], covariances[sequence], start
+
+
+def time_lqt(case: Case) -> float:
+    """Median time of lqt.track (math.md §12.1) on a sequence of the case's size, in ms."""
+    means, covariances, start = component_sequence(case.structure.n_components, case.log_emission.shape[0], seed=0)
+    return median_ms(lambda: lqt.track(means, covariances, start), n_runs=max(N_RUNS // 5, 3))
+
+
+#: (column header, timing function).
 COLUMNS: list[tuple[str, Callable[[Case], float]]] = [
-    ("hsmm_viterbi [ms]", time_viterbi),
+    ("s* hsmm_viterbi [ms]", time_viterbi),
+    ("u* lqt.track [ms]", time_lqt),
 ]
 
 
