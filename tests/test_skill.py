@@ -171,3 +171,13 @@ def test_baxter_leave_one_out_reproduction():
     assert np.mean(aligned_rotation) < 0.45
     assert np.mean(indexed_position) < 0.13   # below the demonstrations' own spread
     assert np.mean(valve_miss) < 0.015 and np.max(valve_miss) < 0.04
+
+
+def test_decoding_a_demonstration_follows_its_branch(two_way):
+    demos = synthetic.approach_demonstrations(4, (synthetic.TOP, synthetic.SIDE), seed=11)
+    finals = {}
+    for demo in demos:
+        path = two_way.decode(demo)
+        assert path.shape == (demo.n_samples,)
+        finals.setdefault(demo.label, set()).add(int(path[-1]))
+    assert len(finals["top"]) == len(finals["side"]) == 1 and finals["top"] != finals["side"]

@@ -115,6 +115,16 @@ class Skill:
         """World Gaussians ``(K, 8)``, ``(K, 7, 7)`` of all components for the frames observed in ``state``."""
         return self.model.global_gaussians(state.frame_poses(self.frames))
 
+    def decode(self, demonstration: Demonstration) -> np.ndarray:
+        """Most likely component sequence ``(T,)`` of a demonstration (fully observed HSMM Viterbi, eq. (3)
+        with every observation), with the frames taken at its first sample."""
+        means, covariances = self.global_gaussians(demonstration.state_at(0))
+        log_emission = gaussian.log_density_table(demonstration.robot, means, covariances)
+        log_init, log_trans, log_exit = self.model.log_parameters()
+        horizon = demonstration.n_samples
+        return hsmm_viterbi(log_emission, log_init, log_trans, log_exit, self.model.duration_log_pmf(horizon),
+                            restrict_final=False).path
+
     def reproduce(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
                   restrict_final: bool = True, **lqt_options) -> Reproduction:
         """Reproduce the skill from ``state`` to ``goal`` (paper §V-A, math.md §13).

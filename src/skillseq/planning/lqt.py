@@ -64,7 +64,7 @@ peak accelerations of about 2 m/s², and it still ends within a fraction of a st
 last component held for ~0.3–0.5 s (2–3 time constants). math.md §12's placeholder ``r = 1e-3`` gives
 56 rad/s: the reference jumps to each component mean within a step or two, with accelerations of
 10–80 m/s². Tighter covariances (e.g. 1 mm at a goal) make the tracking stiffer where it matters.
-See bench/lqt.py and tests/planning/test_lqt.py.
+See bench/planning.py and tests/planning/test_lqt.py.
 """
 
 DEFAULT_TERMINAL_VELOCITY_WEIGHT = 0.0
