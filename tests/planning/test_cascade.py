@@ -9,7 +9,7 @@ from skillseq.models.conditions import (ConditionModels, Gaussian, condition_fra
                                         effect_frames)
 from skillseq.models.tphsmm import TPHSMM, Provenance
 from skillseq.planning.cascade import CascadeOptions, cascade, junction_costs, resolve_frame
-from skillseq.stats import gaussian
+from skillseq.stats import gaussian, kl
 from tests.conftest import random_poses, random_robot_states, random_spd
 
 BROAD = 1.0      # variance of an uninformative condition entry
@@ -251,12 +251,22 @@ def test_temperature_and_pruning(rng):
     np.testing.assert_allclose(pruned.model.trans.sum(axis=1) + pruned.model.exit, 1.0, atol=1e-12)
 
 
-def test_divergence_flavours_agree_for_single_gaussians(rng):
+def test_junction_costs_are_both_hershey_olsen_forms_for_single_gaussian_conditions(rng):
+    """Eq. (4) costs equal Σ_p D_var and Σ_p D_mb computed pair by pair (math.md §10, check 8)."""
     first, gamma1 = skill("a", 2, 2, ("cap",), rng)
-    second, gamma2 = skill("b", 2, 2, ("cap", "g"), rng)
-    variational = cascade(first, gamma1, second, gamma2, 1, "b").junction.costs
+    second, gamma2 = skill("b", 3, 2, ("cap", "r", "g"), rng)
+    finals, initials = first.final_components, second.initial_components
+    costs = junction_costs(gamma1.final, finals, gamma2.precondition, initials)
+    for divergence in (kl.kl_gmm_variational, kl.kl_gmm_matched):
+        for row, f in enumerate(finals):
+            for column, i in enumerate(initials):
+                end, start = gamma1.final[int(f)], gamma2.precondition[int(i)]
+                expected = sum(divergence(np.ones(1), end[p].mean[None], end[p].covariance[None],
+                                          np.ones(1), start[p].mean[None], start[p].covariance[None])
+                               for p in ("cap", "g"))
+                assert costs[row, column] == pytest.approx(expected, rel=1e-12)
     matched = cascade(first, gamma1, second, gamma2, 1, "b", CascadeOptions(divergence="matched")).junction.costs
-    np.testing.assert_allclose(variational, matched, rtol=1e-12)
+    np.testing.assert_array_equal(matched, costs)
 
 
 def test_composition_is_deterministic(rng):

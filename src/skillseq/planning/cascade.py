@@ -25,7 +25,7 @@ components) takes milliseconds.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -39,7 +39,7 @@ from skillseq.state import GLOBAL_FRAME, ROBOT_FRAME
 from skillseq.stats import gaussian, kl
 
 Divergence = Literal["variational", "matched"]
-_DIVERGENCES = {"variational": kl.kl_gmm_variational, "matched": kl.kl_gmm_matched}
+_DIVERGENCES = ("variational", "matched")
 _WEIGHTINGS = ("paper", "feasibility")
 _PADDING_MEAN = np.r_[IDENTITY_POSE, 0.0]
 
@@ -53,7 +53,9 @@ class CascadeOptions:
             condition Gaussians are tens to hundreds of nats, so the softmax is nearly hard at τ = 1;
             larger τ softens it.
         divergence: Hershey–Olsen ``"variational"`` approximation (default) or ``"matched"`` bound of the KL
-            between GMMs; both equal the exact KL for the single-Gaussian conditions learned here.
+            between condition GMMs. Condition entries are single Gaussians (math.md §15.7), for which both
+            are the exact manifold KL, so today the choice does not change the result; it is recorded
+            with the task (see :func:`junction_costs`).
         transition_weighting: ``"paper"`` — softmax over Θ₂'s initial components, so every final component
             passes its whole exit mass on; ``"feasibility"`` — ``exp(−c/τ)`` unnormalized, so a junction
             whose final state matches no precondition loses probability (math.md §10).
@@ -71,7 +73,7 @@ class CascadeOptions:
         if not (np.isfinite(self.temperature) and self.temperature > 0):
             raise InvalidInput(f"temperature: must be a positive number, got {self.temperature!r}")
         if self.divergence not in _DIVERGENCES:
-            raise InvalidInput(f"divergence: must be one of {sorted(_DIVERGENCES)}, got {self.divergence!r}")
+            raise InvalidInput(f"divergence: must be one of {list(_DIVERGENCES)}, got {self.divergence!r}")
         if self.transition_weighting not in _WEIGHTINGS:
             raise InvalidInput(f"transition_weighting: must be one of {list(_WEIGHTINGS)}, "
                                f"got {self.transition_weighting!r}")
@@ -113,37 +115,41 @@ class CascadeResult:
 
 
 def junction_costs(final_conditions: Mapping[int, FrameGaussians], final: np.ndarray,
-                   preconditions: Mapping[int, FrameGaussians], initial: np.ndarray,
-                   divergence: Divergence = "variational") -> np.ndarray:
+                   preconditions: Mapping[int, FrameGaussians], initial: np.ndarray) -> np.ndarray:
     """``c(k_f, k_i) = Σ_{p ∈ P_c} D(Γ_T,₁^{(p)}(k_f) ‖ Γ_1,₂^{(p)}(k_i))`` (eq. (4), math.md §10).
 
-    P_c are the frames (entities) both models have; the global frame is always among them. Each entry
-    is a one-component GMM on R³×S³×R¹, so D is the exact manifold KL of math.md §10 evaluated in the
-    tangent space of the first argument (both Hershey–Olsen forms reduce to it).
+    P_c are the frames (entities) both condition models have; the global frame is always among them.
+    Every entry is a one-component GMM (math.md §15.7), for which the Hershey–Olsen variational
+    approximation and the matched bound (:attr:`CascadeOptions.divergence`) both equal the exact
+    manifold KL, ``KL_M`` evaluated in the tangent space of the first argument (math.md §10, §16 check 8);
+    so all pairs and frames are evaluated in one batched :func:`skillseq.stats.kl.kl_manifold` call.
 
     Args:
         final_conditions: ``{k_f: {p: Gaussian}}`` of Θ₁; final: ``(n_F,)`` the k_f to use, in row order.
         preconditions: ``{k_i: {p: Gaussian}}`` of Θ₂; initial: ``(n_I,)`` the k_i, in column order.
-        divergence: ``"variational"`` or ``"matched"``.
     Returns:
         ``(n_F, n_I)`` costs in nats.
+    Raises:
+        UnknownFrame: a pair does not share the global frame ``g``.
     """
-    divergence_of = _DIVERGENCES[divergence]
-    costs = np.zeros((len(final), len(initial)))
+    cells, ending, starting = [], [], []
     for row, k_f in enumerate(final):
-        ending = final_conditions[int(k_f)]
+        end_entries = final_conditions[int(k_f)]
         for column, k_i in enumerate(initial):
-            starting = preconditions[int(k_i)]
-            common = [p for p in ending if p in starting]
+            start_entries = preconditions[int(k_i)]
+            common = [p for p in end_entries if p in start_entries]
             if GLOBAL_FRAME not in common:
-                raise UnknownFrame(f"eq. (4): the final condition of component {int(k_f)} ({sorted(ending)}) and the "
-                                   f"precondition of component {int(k_i)} ({sorted(starting)}) do not share the "
-                                   f"global frame 'g'")
-            for p in common:
-                a, b = ending[p], starting[p]
-                costs[row, column] += divergence_of(np.ones(1), a.mean[None], a.covariance[None],
-                                                    np.ones(1), b.mean[None], b.covariance[None])
-    return costs
+                raise UnknownFrame(f"eq. (4): the final condition of component {int(k_f)} ({sorted(end_entries)}) and "
+                                   f"the precondition of component {int(k_i)} ({sorted(start_entries)}) do not share "
+                                   f"the global frame 'g'")
+            cells += [row * len(initial) + column] * len(common)
+            ending += [end_entries[p] for p in common]
+            starting += [start_entries[p] for p in common]
+    divergences = kl.kl_manifold(np.stack([a.mean for a in ending]), np.stack([a.covariance for a in ending]),
+                                 np.stack([b.mean for b in starting]), np.stack([b.covariance for b in starting]))
+    costs = np.zeros(len(final) * len(initial))
+    np.add.at(costs, cells, divergences)
+    return costs.reshape(len(final), len(initial))
 
 
 def resolve_frame(entity: str, effect: Mapping[str, FrameGaussians], anchors: Mapping[str, str],
@@ -213,7 +219,7 @@ def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, se
     where = [f"cascade: junction from component {int(f)} to skill '{name}'" for f in finals]
 
     # eq. (4): exit mass of every final component routed to the copies' initial components
-    costs = junction_costs(first_conditions.final, finals, second_conditions.precondition, initials, options.divergence)
+    costs = junction_costs(first_conditions.final, finals, second_conditions.precondition, initials)
     log_weights = kl.transition_log_weights(costs, options.temperature, options.transition_weighting,
                                             options.prune_below)
 
@@ -271,38 +277,54 @@ def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, se
         provenance=first.provenance + tuple(Provenance(position, name, k, parents[c])
                                             for c in range(n_copies) for k in range(k2)),
     )
+    effect = {}
+    for k in second.final_components:
+        copies = _composed_effects(second_conditions.effect[int(k)],
+                                   [first_conditions.effect[int(f)] for f in finals], anchor_of)
+        effect.update({int(copy_offsets[c] + k): copies[c] for c in range(n_copies)})
     conditions = ConditionModels(
         precondition=dict(first_conditions.precondition),
         final={int(copy_offsets[c] + k): second_conditions.final[int(k)]
                for c in range(n_copies) for k in second.final_components},
-        effect={int(copy_offsets[c] + k): _composed_effect(second_conditions.effect[int(k)],
-                                                           first_conditions.effect[int(finals[c])],
-                                                           lambda entity, c=c: anchor_of(c, entity))
-                for c in range(n_copies) for k in second.final_components},
+        effect=dict(sorted(effect.items())),
     )
     return CascadeResult(model, conditions, Junction(finals, initials, costs, log_weights))
 
 
-def _composed_effect(second: Mapping[str, FrameGaussians], first: Mapping[str, FrameGaussians],
-                     anchor_of) -> dict[str, dict[str, Gaussian]]:
-    """Γ̂_1T of a copy's final component (math.md §11 step 5).
+def _composed_effects(second: Mapping[str, FrameGaussians], first: list[Mapping[str, FrameGaussians]],
+                      anchor_of: Callable[[int, str], tuple[str, np.ndarray]]) -> list[dict[str, dict[str, Gaussian]]]:
+    """Γ̂_1T of one final component of Θ₂ in every copy c (math.md §11 step 5), transformed in one batch.
 
-    Entities Θ₂ moves: each entry (p, N) becomes (p̂, N ⊗ Y) with the copy's anchor of p; when two entries
+    Entities Θ₂ moves: each entry (p, N) becomes (p̂, N ⊗ Y) with copy c's anchor of p; when two entries
     land in the same frame the more certain one (smaller pose log det) is kept. Entities only Θ₁ moved
-    keep Θ₁'s prediction; entities never moved stay absent.
+    keep Θ₁'s prediction (``first[c]``); entities never moved stay absent.
     """
-    effect: dict[str, dict[str, Gaussian]] = {}
-    for entity, entries in second.items():
-        moved: dict[str, Gaussian] = {}
-        for p, entry in entries.items():
-            anchor, pose = anchor_of(p)
-            candidate = Gaussian(*gaussian.transform(entry.mean, entry.covariance, pose))
-            if anchor not in moved or candidate.pose_log_det < moved[anchor].pose_log_det:
-                moved[anchor] = candidate
-        effect[entity] = moved
-    for entity, entries in first.items():
-        effect.setdefault(entity, dict(entries))
-    return effect
+    entries = [(entity, p, entry) for entity, by_frame in second.items() for p, entry in by_frame.items()]
+    moved = [[None] * len(entries) for _ in first]
+    for point_dim in (8, 7):                 # robot states and object poses are transformed separately
+        chosen = [i for i, (_, _, entry) in enumerate(entries) if len(entry.mean) == point_dim]
+        if not chosen:
+            continue
+        poses = np.array([[anchor_of(c, entries[i][1])[1] for i in chosen] for c in range(len(first))])
+        means, covariances = gaussian.transform(np.stack([entries[i][2].mean for i in chosen])[None],
+                                                np.stack([entries[i][2].covariance for i in chosen])[None], poses)
+        log_dets = gaussian.log_det(covariances[..., :6, :6])
+        for c in range(len(first)):
+            for j, i in enumerate(chosen):
+                moved[c][i] = (Gaussian(means[c, j], covariances[c, j]), log_dets[c, j])
+    result = []
+    for c, previous in enumerate(first):
+        effect: dict[str, dict[str, Gaussian]] = {}
+        certainty: dict[tuple[str, str], float] = {}
+        for (entity, p, _), (candidate, log_det) in zip(entries, moved[c]):
+            anchor = anchor_of(c, p)[0]
+            if (entity, anchor) not in certainty or log_det < certainty[entity, anchor]:
+                effect.setdefault(entity, {})[anchor] = candidate
+                certainty[entity, anchor] = log_det
+        for entity, by_frame in previous.items():
+            effect.setdefault(entity, dict(by_frame))
+        result.append(effect)
+    return result
 
 
 def _pad(array: np.ndarray, n_factors: int, fill: np.ndarray | int) -> np.ndarray:
