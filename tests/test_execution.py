@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import skillseq as ss
-from skillseq.errors import InvalidInput
+from skillseq.errors import InfeasibleHorizon, InvalidInput
 from skillseq.geometry import frames
 from tests import pick_place as pp
 from tests.kinematic_env import KinematicEnvironment
@@ -102,6 +102,15 @@ def test_execution_is_deterministic_and_passes_lqt_options(task):
         np.testing.assert_array_equal(a.reference.poses, b.reference.poses)
     stiff = ss.execute(task, KinematicEnvironment(state), goal, control_weight=1e-2)
     assert not np.array_equal(stiff.steps[0].reference.poses, first.steps[0].reference.poses)
+
+
+def test_a_plan_that_stops_before_the_last_skill_is_not_executed(task):
+    state = pp.random_situation(np.random.default_rng(3))
+    env = KinematicEnvironment(state)
+    with pytest.raises(InfeasibleHorizon, match="the plan ends inside skill 'grasp'"):
+        ss.execute(task, env, pp.held_state(state.objects["cap"], pp.INSTANCES["top"]),
+                   horizon=task.skills[0].model.mean_length, restrict_final=False)
+    assert env.n_tracked == 0
 
 
 def test_an_environment_reporting_the_wrong_number_of_states_is_named(task):

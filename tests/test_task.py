@@ -142,6 +142,23 @@ def test_task_file_round_trip(task, tmp_path):
         assert sorted(copy.conditions.effect) == sorted(original.conditions.effect)
 
 
+def test_pruned_junctions_round_trip(grasp, place, tmp_path):
+    pruned = ss.Task.compose([grasp, place], temperature=100.0, prune_below=0.3)
+    weights = pruned.junctions[0].log_weights
+    assert np.isneginf(weights).any()
+    loaded = ss.Task.load(pruned.save(tmp_path / "pruned.task"))
+    np.testing.assert_array_equal(loaded.junctions[0].log_weights, weights)
+    assert loaded.options.prune_below == 0.3 and loaded.options.temperature == 100.0
+
+
+def test_without_the_final_restriction_a_plan_may_stop_inside_an_earlier_skill(task, grasp):
+    state = pp.random_situation(np.random.default_rng(3))
+    plan = task.plan(state, goal=pp.held_state(state.objects["cap"], pp.INSTANCES["top"]),
+                     horizon=grasp.model.mean_length, restrict_final=False)
+    assert [segment.skill for segment in plan.segments] == ["grasp"]
+    assert plan.segments[0].stop == plan.horizon
+
+
 def test_bad_task_files_are_refused(task, tmp_path):
     good = task.save(tmp_path / "good.task")
     truncated = tmp_path / "truncated.task"

@@ -31,7 +31,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from skillseq import validation
-from skillseq.errors import InvalidInput
+from skillseq.errors import InfeasibleHorizon, InvalidInput
 from skillseq.geometry import manifold
 from skillseq.planning import lqt
 from skillseq.skill import Skill
@@ -175,6 +175,10 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
     state = env.observe()
     observed_at = time.perf_counter()
     plan = task.plan(state, goal, horizon, restrict_final)
+    if len(plan.segments) < len(task.skills):
+        raise InfeasibleHorizon(f"execute: the plan ends inside skill '{plan.segments[-1].skill}' (position "
+                                f"{len(plan.segments) - 1} of {len(task.skills)}) because restrict_final=False let s* "
+                                f"end in a component that is not final; plan with restrict_final=True")
     timings = {"observe": observed_at - clock, "plan": time.perf_counter() - observed_at}
 
     current, offset = plan, 0                 # the plan in force covers skills offset..N−1

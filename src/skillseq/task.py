@@ -69,7 +69,8 @@ class Plan:
 
     Attributes:
         path: ``(T,)`` s*, composed-model component at every step.
-        segments: one :class:`SkillSegment` per skill, in task order, covering ``0..T``.
+        segments: one :class:`SkillSegment` per skill, in task order, covering ``0..T`` (with
+            ``restrict_final=False`` the path may end inside an earlier skill; then later skills have none).
         component_segments: s* run-length encoded per component ``(component, start, stop)``.
         log_likelihood: log-probability of s* with the first and last observation (eq. (3)).
         means, covariances: ``(T, 8)``, ``(T, 7, 7)`` the composed model's global Gaussians along s* at the
@@ -139,6 +140,8 @@ class Task:
         skills = tuple(skills)
         _check_skills(skills)
         first = skills[0]
+        first.conditions.check(first.model.initial_components, first.model.final_components,
+                               f"Task.compose: condition models of '{first.name}'")
         model = _relabelled(first.model, first.name)
         conditions, junctions = first.conditions, []
         for position, skill in enumerate(skills[1:], start=1):
@@ -196,14 +199,15 @@ class Task:
                     state=state, goal=None if goal is None else np.array(goal, dtype=float))
 
     def _split(self, path: np.ndarray) -> tuple[SkillSegment, ...]:
-        """Cut s* where the provenance position changes; every skill must own one contiguous piece, in order."""
+        """Cut s* where the provenance position changes; skills must own contiguous pieces, in task order
+        (all of them unless the path was allowed to end early, ``restrict_final=False``)."""
         positions = np.array([self.model.provenance[k].position for k in path])
         cuts = np.flatnonzero(np.diff(positions)) + 1
         starts, stops = np.r_[0, cuts], np.r_[cuts, len(path)]
-        if not np.array_equal(positions[starts], np.arange(len(self.skills))):
+        if not np.array_equal(positions[starts], np.arange(len(starts))):
             raise InvalidInput(f"task '{'·'.join(self.names)}': s* visits the skill positions "
-                               f"{positions[starts].tolist()}, not each of 0..{len(self.skills) - 1} once in order; "
-                               f"the composed model's transitions do not follow the skill sequence")
+                               f"{positions[starts].tolist()}, not 0, 1, … once each in order; the composed "
+                               f"model's transitions do not follow the skill sequence")
         original = np.array([self.model.provenance[k].component for k in path])
         return tuple(SkillSegment(position=h, skill=self.skills[h].name, components=path[start:stop].copy(),
                                   original=original[start:stop], start=int(start), stop=int(stop))

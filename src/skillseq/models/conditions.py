@@ -91,9 +91,10 @@ class ConditionModels:
         """Components with a final condition and an effect, ascending ``(n_F,)``."""
         return np.array(sorted(self.final), dtype=np.int64)
 
-    def check(self, initial: np.ndarray, final: np.ndarray, where: str) -> None:
+    def check(self, initial: np.ndarray, final: np.ndarray, where: str, entries: bool = True) -> None:
         """Raise :class:`InvalidInput` naming ``where`` unless Γ matches a model with these initial and final
-        components and every entry is a finite Gaussian of the right space."""
+        components, every pre- and final condition has the global frame and (with ``entries``) every entry
+        is a finite Gaussian of the right space with an SPD covariance."""
         if not np.array_equal(self.initial_components, np.asarray(initial)):
             raise InvalidInput(f"{where}: preconditions exist for components {self.initial_components.tolist()}, "
                                f"but the model's initial components are {np.asarray(initial).tolist()}")
@@ -101,16 +102,21 @@ class ConditionModels:
             raise InvalidInput(f"{where}: final conditions exist for {self.final_components.tolist()} and effects "
                                f"for {sorted(self.effect)}, but the model's final components are "
                                f"{np.asarray(final).tolist()}")
-        for kind, table in (("precondition", self.precondition), ("final", self.final)):
-            for k, entries in table.items():
-                if GLOBAL_FRAME not in entries:
+        tables = (("precondition", self.precondition), ("final", self.final))
+        for kind, table in tables:
+            for k, by_frame in table.items():
+                if GLOBAL_FRAME not in by_frame:
                     raise InvalidInput(f"{where}: {kind} of component {k} lacks the global frame 'g' "
                                        f"(math.md §10 needs it in every common frame set)")
-                for p, entry in entries.items():
+        if not entries:
+            return
+        for kind, table in tables:
+            for k, by_frame in table.items():
+                for p, entry in by_frame.items():
                     _check_entry(entry, 8, f"{where}: {kind}[{k}]['{p}']")
         for k, entities in self.effect.items():
-            for o, entries in entities.items():
-                for p, entry in entries.items():
+            for o, by_frame in entities.items():
+                for p, entry in by_frame.items():
                     _check_entry(entry, 8 if o == ROBOT_FRAME else 7, f"{where}: effect[{k}]['{o}']['{p}']")
 
 

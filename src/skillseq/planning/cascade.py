@@ -197,7 +197,8 @@ def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, se
     """Alg. 1: cascade ``(Θ₁, Γ₁)`` (a skill or a composed model) with ``(Θ₂, Γ₂)`` (a skill); see the module docstring.
 
     Args:
-        first, first_conditions: Θ₁ and Γ₁ (condition models indexed like Θ₁; effects expressed in Θ₁'s frames).
+        first, first_conditions: Θ₁ and Γ₁ (condition models indexed like Θ₁; effects expressed in Θ₁'s frames;
+            their entries are not re-validated).
         second, second_conditions: Θ₂ and Γ₂ of the skill appended at ``position`` under ``name``.
         position: index of a₂ in the task sequence (provenance).
         name: a₂'s name (provenance).
@@ -211,7 +212,9 @@ def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, se
             the conditions share no global frame.
         InvalidInput: the condition models do not match their models.
     """
-    first_conditions.check(first.initial_components, first.final_components, "cascade: Θ₁'s condition models")
+    # Θ₁'s entries come from a checked skill or an earlier cascade; only their indexing is checked here
+    first_conditions.check(first.initial_components, first.final_components, "cascade: Θ₁'s condition models",
+                           entries=False)
     second_conditions.check(second.initial_components, second.final_components,
                             f"cascade: condition models of '{name}'")
     finals, initials = first.final_components, second.initial_components
