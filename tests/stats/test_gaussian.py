@@ -138,3 +138,16 @@ def test_local_and_world_are_inverse(rng):
     back_mean, back_cov = gaussian.to_local(*gaussian.transform(mu, sigma, frame), frame)
     np.testing.assert_allclose(manifold.log(back_mean, mu), 0.0, atol=1e-10)
     np.testing.assert_allclose(back_cov, sigma, atol=1e-10)
+
+
+def test_product_of_half_turn_apart_factors_converges_without_warning():
+    """Factors whose orientations differ by a half turn: the Gauss–Newton step can reach length π on S³
+    (q → −q, the same orientation); the iteration must see that as converged, not loop."""
+    import warnings
+    a = np.array([0.0, 0, 0, 1, 0, 0, 0, 0])
+    b = np.array([0.0, 0, 0, 0, 0, 0, 1, 0])          # 180° about z
+    covariances = np.stack([np.diag([1e-4] * 3 + [0.3, 0.3, 0.01] + [1e-4])] * 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        mean, cov = gaussian_product(np.stack([a, b]), covariances)
+    assert np.all(np.isfinite(cov)) and abs(np.linalg.norm(mean[3:7]) - 1) < 1e-12

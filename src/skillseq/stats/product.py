@@ -42,13 +42,21 @@ def gaussian_product(means: np.ndarray, covariances: np.ndarray, mask: np.ndarra
     start = np.argmin(certainty, axis=1)
     mean = means[np.arange(n_products), start]
     alone = mask.sum(axis=1) == 1
+    active = ~alone                     # rows still iterating; a single factor is its own product
     for _ in range(max_iterations):
-        total, step = _weighted_step(mean, means, precisions)
-        mean = manifold.exp(mean, np.where(alone[:, None], 0.0, step))
-        if np.max(np.linalg.norm(np.where(alone[:, None], 0.0, step), axis=-1)) < tol:
+        if not active.any():
             break
+        _, step = _weighted_step(mean[active], means[active], precisions[active])
+        moved = manifold.exp(mean[active], step)
+        # Measure the change on the manifold, not the step: a step of length π on S³ maps q to −q, the
+        # same orientation, and would otherwise look like a non-converging iteration.
+        change = manifold.distance(mean[active], moved)
+        mean[active] = moved
+        active[np.flatnonzero(active)[change < tol]] = False
     else:
-        warnings.warn(f"Gaussian product did not converge in {max_iterations} iterations", RuntimeWarning, stacklevel=2)
+        if active.any():
+            warnings.warn(f"Gaussian product did not converge in {max_iterations} iterations for "
+                          f"{int(active.sum())} of {n_products} components", RuntimeWarning, stacklevel=2)
     total, _ = _weighted_step(mean, means, precisions)
     covariance = np.linalg.inv(total)
     covariance = 0.5 * (covariance + np.swapaxes(covariance, -1, -2))
