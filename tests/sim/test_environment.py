@@ -5,9 +5,27 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from skillseq.execution import Environment, Reference, TrackResult
 from skillseq.sim.demonstrator import ScriptedDemonstrator, generate_demonstrations
 from skillseq.sim.environment import SimEnvironment
 from skillseq.sim.predicates import grasped_and_lifted
+
+
+def test_sim_environment_implements_the_execution_protocol():
+    env = SimEnvironment(seed=0, position_noise=0.0, orientation_noise=0.0)
+    assert isinstance(env, Environment)
+    start = env.cell.robot_state()
+    poses = np.repeat(start[None], 10, axis=0)
+    poses[:, 2] += np.linspace(0.0, 0.03, 10)          # 3 cm up in 0.2 s
+    result = env.track(Reference(poses=poses, velocities=np.zeros((10, 7)), dt=0.02, skill="lift", position=0))
+    assert isinstance(result, TrackResult) and result.poses.shape == (10, 8)
+    np.testing.assert_allclose(result.poses[0], start, atol=1e-9)   # the first record is the state before moving
+    info = result.info
+    assert info["objects"]["cap"].shape == (10, 7) and info["contacts"]["peg"].shape == (10, 2)
+    assert info["errors"].shape == (10,) and info["max_error"] < 0.01
+    assert not info["contacts"]["cap"].any()
+    # a bare array is tracked the same way
+    assert env.track(np.repeat(env.cell.robot_state()[None], 3, axis=0)).poses.shape == (3, 8)
 
 
 def test_observe_returns_state_with_noisy_objects():
@@ -43,7 +61,7 @@ def test_replaying_a_recorded_grasp_through_track_grasps():
     replay.prepare("grasp", "top", rng)
     env = SimEnvironment.wrap(replay.cell, replay.controller)
     result = env.track(recording.robot)
-    assert result.max_error < 0.02
+    assert result.info["max_error"] < 0.02
     assert grasped_and_lifted(env.cell, "cap", recording.objects["cap"][0, 2])
 
 

@@ -138,7 +138,9 @@ class TrackLog:
     """What happened while tracking a reference (all at the reference's 50 Hz).
 
     ``robot`` (T, 8) measured TCP state at each reference instant, ``objects`` {name: (T, 7)} object
-    poses, ``reference`` (T, 8) the reference, ``errors`` (T,) position error ‖p_d − p‖ in m.
+    poses, ``reference`` (T, 8) the reference, ``errors`` (T,) position error ‖p_d − p‖ in m,
+    ``contacts`` {name: (T, 2) bool} whether the left/right finger touches the object. With a settle
+    time the records end at the last reference instant; ``final_robot`` (8,) is the state after settling.
     """
 
     robot: np.ndarray
@@ -146,6 +148,8 @@ class TrackLog:
     reference: np.ndarray
     errors: np.ndarray
     dt: float = REFERENCE_DT
+    contacts: dict[str, np.ndarray] = field(default_factory=dict)
+    final_robot: np.ndarray | None = None
 
 
 StepHook = Callable[[Cell], None]
@@ -180,13 +184,15 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
     m, d = cell.model, cell.data
     steps_per_sample = max(1, int(round(dt / m.opt.timestep)))
     twists = reference_twists(reference, dt)
-    robot, cap, peg, errors = [], [], [], []
+    robot, cap, peg, errors, cap_contacts, peg_contacts = [], [], [], [], [], []
 
     def record(k: int) -> None:
         state = cell.robot_state()
         robot.append(state)
         cap.append(cell.object_pose("cap"))
         peg.append(cell.object_pose("peg"))
+        cap_contacts.append(cell.finger_contacts("cap"))
+        peg_contacts.append(cell.finger_contacts("peg"))
         errors.append(float(np.linalg.norm(reference[k, :3] - state[:3])))
 
     fractions = np.arange(1, steps_per_sample + 1) / steps_per_sample
@@ -211,7 +217,9 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
             mujoco.mj_step(m, d)
             if hook is not None:
                 hook(cell)
-    return TrackLog(np.array(robot), {"cap": np.array(cap), "peg": np.array(peg)}, reference, np.array(errors), dt)
+    return TrackLog(np.array(robot), {"cap": np.array(cap), "peg": np.array(peg)}, reference, np.array(errors), dt,
+                    contacts={"cap": np.array(cap_contacts), "peg": np.array(peg_contacts)},
+                    final_robot=cell.robot_state())
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray | float) -> np.ndarray:

@@ -1,45 +1,28 @@
-"""The simulated cell as an ``Environment`` for the execution loop (paper Alg. 2).
+"""The simulated cell as a :class:`skillseq.execution.Environment` for the execution loop (paper Alg. 2).
 
 ``observe() -> skillseq.State`` returns the exact robot state (proprioception) and noisy object
-poses (:mod:`skillseq.sim.perception`); ``track(reference) -> TrackResult`` makes the impedance
-controller follow a reference of robot states ``(T, 8)`` sampled every 0.02 s (gripper column =
-desired finger opening in m) on the physics. Nothing else moves the robot or the objects.
+poses (:mod:`skillseq.sim.perception`); ``track(reference) -> skillseq.execution.TrackResult`` makes
+the impedance controller follow a :class:`skillseq.execution.Reference` (or a bare ``(T, 8)`` array of
+robot states) sampled every 0.02 s (gripper column = desired finger opening in m) on the physics, and
+reports the measured robot states at the reference instants; the simulator's details (true object
+poses, tracking errors, finger contacts) are in ``TrackResult.info``. Nothing else moves the robot or
+the objects.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from skillseq.execution import Reference, TrackResult
 from skillseq.sim.cell import Cell
 from skillseq.sim.controller import REFERENCE_DT, ImpedanceController, ImpedanceGains, StepHook, track
 from skillseq.sim.perception import ORIENTATION_NOISE, POSITION_NOISE, Inspection, Perception
 from skillseq.sim.predicates import Verdict, task_succeeded
 from skillseq.sim.scene import DEFAULT_LAYOUT, CapState, CellLayout, InitialState, sample_initial_state
+from skillseq.state import State
 
 #: Largest distance (m) between the current TCP and a reference's first pose that track() accepts.
 MAX_START_JUMP = 0.05
-
-
-@dataclass
-class TrackResult:
-    """Outcome of tracking one reference.
-
-    ``robot`` (T, 8) the measured robot state at each reference instant (the first is the state
-    before moving), ``objects`` {name: (T, 7)} true object poses at the same instants, ``errors`` (T,)
-    TCP position error ‖p_ref − p‖ in m, ``state`` the observation (noisy) after the motion.
-    """
-
-    robot: np.ndarray
-    objects: dict[str, np.ndarray]
-    errors: np.ndarray
-    state: object
-    dt: float = REFERENCE_DT
-
-    @property
-    def max_error(self) -> float:
-        return float(self.errors.max()) if len(self.errors) else 0.0
 
 
 class SimEnvironment:
@@ -79,31 +62,47 @@ class SimEnvironment:
         env.perception = Perception(cell, np.random.default_rng(seed), position_noise, orientation_noise)
         return env
 
-    def observe(self):
+    def observe(self) -> State:
         """Current ``skillseq.State``: exact robot state (8,), noisy cap and peg poses (7,)."""
-        from skillseq.state import State
-
         return State(robot=self.cell.robot_state(), objects=self.perception.object_poses())
 
     def inspect(self) -> Inspection:
         """The cap's state and defect flag, as the inspection station reports them."""
         return self.perception.inspect_cap()
 
-    def track(self, reference: np.ndarray, dt: float = REFERENCE_DT) -> TrackResult:
-        """Follow ``reference`` (T, 8) sampled every ``dt`` s with the impedance controller.
+    def track(self, reference: Reference | np.ndarray, dt: float = REFERENCE_DT, settle: float = 0.0) -> TrackResult:
+        """Follow ``reference`` with the impedance controller until its end (then hold it ``settle`` s).
 
-        Raises ``ValueError`` for a malformed reference or one that starts more than
-        :data:`MAX_START_JUMP` from the current TCP (a planner bug, not something to lunge at)."""
-        reference = np.asarray(reference, dtype=float)
-        if reference.ndim != 2 or reference.shape[1] != 8 or len(reference) < 1:
-            raise ValueError(f"reference must have shape (T, 8), got {reference.shape}")
-        if not np.all(np.isfinite(reference)):
+        Args:
+            reference: a :class:`skillseq.execution.Reference` (its ``poses`` (T, 8) and ``dt`` are used) or a
+                bare array (T, 8) of robot states sampled every ``dt`` s.
+            dt: sampling period of a bare array (ignored for a ``Reference``).
+            settle: seconds to hold the last sample after the reference (not recorded in ``poses``).
+        Returns:
+            ``TrackResult`` with ``poses`` (T, 8) the measured robot states at the reference instants (the
+            first is the state before moving) and ``info``: ``objects`` {'cap', 'peg'}: (T, 7) true object
+            poses at those instants, ``errors`` (T,) TCP position errors ‖p_ref − p‖ in m, ``max_error`` (m),
+            ``contacts`` {'cap', 'peg'}: (T, 2) bool finger contacts (left, right), ``final_robot`` (8,) the
+            state after settling, ``dt``.
+        Raises:
+            ValueError: for a malformed reference or one that starts more than :data:`MAX_START_JUMP` from the
+                current TCP (a planner bug, not something to lunge at).
+        """
+        if isinstance(reference, Reference):
+            poses, dt = np.asarray(reference.poses, dtype=float), float(reference.dt)
+        else:
+            poses = np.asarray(reference, dtype=float)
+        if poses.ndim != 2 or poses.shape[1] != 8 or len(poses) < 1:
+            raise ValueError(f"reference must have shape (T, 8), got {poses.shape}")
+        if not np.all(np.isfinite(poses)):
             raise ValueError("reference holds non-finite values")
-        jump = float(np.linalg.norm(reference[0, :3] - self.cell.tcp_pose()[:3]))
+        jump = float(np.linalg.norm(poses[0, :3] - self.cell.tcp_pose()[:3]))
         if jump > MAX_START_JUMP:
             raise ValueError(f"reference starts {jump * 100:.1f} cm from the TCP (limit {MAX_START_JUMP * 100:.0f} cm)")
-        log = track(self.cell, self.controller, reference, dt, hook=self.hook)
-        return TrackResult(log.robot, log.objects, log.errors, self.observe(), dt)
+        log = track(self.cell, self.controller, poses, dt, hook=self.hook, settle=settle)
+        info = {"objects": log.objects, "errors": log.errors, "max_error": float(log.errors.max()),
+                "contacts": log.contacts, "final_robot": log.final_robot, "dt": dt}
+        return TrackResult(poses=log.robot, info=info)
 
     def success(self, task: str) -> Verdict:
         """Task-1 ('task1') or Task-2 ('task2') success on the physical state."""
