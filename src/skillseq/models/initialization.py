@@ -77,13 +77,15 @@ def _lloyd(features: np.ndarray, centers: np.ndarray, max_iterations: int) -> tu
     labels = np.full((n_runs, n_samples), -1)
     squared_norms = np.sum(features**2, axis=1)
     samples = np.arange(n_samples)
+    active = np.arange(n_runs)                           # runs whose labels still change
     for _ in range(max_iterations):
+        runs = len(active)
         # ‖x − c‖² = ‖x‖² − 2 x·c + ‖c‖², the cross term of all runs as one (N, D) × (D, R·K) product
-        cross = (features @ centers.reshape(n_runs * n_clusters, -1).T).reshape(n_samples, n_runs, n_clusters)
+        cross = (features @ centers[active].reshape(runs * n_clusters, -1).T).reshape(n_samples, runs, n_clusters)
         distances = np.maximum(squared_norms[None, :, None] - 2.0 * np.swapaxes(cross, 0, 1)
-                               + np.sum(centers**2, axis=2)[:, None, :], 0.0)            # (R, N, K)
+                               + np.sum(centers[active] ** 2, axis=2)[:, None, :], 0.0)      # (R, N, K)
         new_labels = np.argmin(distances, axis=2)
-        for run in range(n_runs):
+        for run in range(runs):
             counts = np.bincount(new_labels[run], minlength=n_clusters)
             for empty in np.flatnonzero(counts == 0):
                 own = distances[run, samples, new_labels[run]]
@@ -91,13 +93,16 @@ def _lloyd(features: np.ndarray, centers: np.ndarray, max_iterations: int) -> tu
                 counts[new_labels[run, farthest]] -= 1
                 new_labels[run, farthest] = empty
                 counts[empty] = 1
-        if np.array_equal(new_labels, labels):
+        changed = ~np.all(new_labels == labels[active], axis=1)
+        labels[active] = new_labels
+        active = active[changed]
+        if not len(active):
             break
-        labels = new_labels
-        cluster = (labels + n_clusters * np.arange(n_runs)[:, None]).ravel()     # cluster id over all runs
-        sizes = np.bincount(cluster, minlength=n_runs * n_clusters)
-        sums = np.stack([np.bincount(cluster, weights=np.tile(column, n_runs), minlength=n_runs * n_clusters)
+        cluster = (labels[active] + n_clusters * np.arange(len(active))[:, None]).ravel()
+        size = len(active) * n_clusters
+        sizes = np.bincount(cluster, minlength=size)
+        sums = np.stack([np.bincount(cluster, weights=np.tile(column, len(active)), minlength=size)
                          for column in features.T], axis=1)
-        centers = (sums / sizes[:, None]).reshape(n_runs, n_clusters, -1)
+        centers[active] = (sums / sizes[:, None]).reshape(len(active), n_clusters, -1)
     inertia = np.sum((features[None] - centers[np.arange(n_runs)[:, None], labels]) ** 2, axis=(1, 2))
     return labels, inertia

@@ -87,7 +87,7 @@ def log_density_table(x: np.ndarray, means: np.ndarray, covariances: np.ndarray)
     factors = cholesky(covariances)                                     # (K, d, d)
     d = factors.shape[-1]
     errors = manifold.log(means[:, None, :], x[None, :, :])             # (K, N, d)
-    whitened = np.einsum("kij,knj->kni", np.linalg.inv(factors), errors)   # L⁻¹ e; inverting K small factors is cheaper than N solves
+    whitened = errors @ np.swapaxes(np.linalg.inv(factors), -1, -2)      # (L⁻¹ e)ᵀ: K small inverses beat N solves
     mahalanobis = np.sum(whitened**2, axis=-1)                          # (K, N)
     log_dets = 2.0 * np.sum(np.log(np.diagonal(factors, axis1=-2, axis2=-1)), axis=-1)
     return (-0.5 * (d * _LOG_2PI + log_dets[:, None] + mahalanobis)).T
@@ -115,18 +115,18 @@ def karcher_means(points: np.ndarray, weights: np.ndarray, initial: np.ndarray |
 
     ``points (N, n)``, ``weights (K, N)`` (each row normalized here), ``initial (K, n)`` (default: each
     row's largest-weight point) → ``(K, n)``. Gauss–Newton as :func:`karcher_mean`, stopped when every
-    step is below ``tol``.
+    step is below ``tol``. Weights below 1e-12 of their row's maximum are skipped (EM posteriors are
+    concentrated, so this visits a few samples per component instead of all K·N pairs).
     """
-    weights = np.asarray(weights, dtype=float)
-    weights = weights / weights.sum(axis=1, keepdims=True)
+    pairs = _WeightedPairs(weights)
     means = points[np.argmax(weights, axis=1)] if initial is None else np.array(initial, dtype=float)
     # The Euclidean blocks have their weighted average as exact mean; only S³ needs Gauss–Newton.
-    means[:, POSITION] = weights @ points[:, POSITION]
-    means[:, 7:] = weights @ points[:, 7:]
-    orientations = points[:, ORIENTATION]
+    means[:, POSITION] = pairs.sum(points[pairs.sample, POSITION])
+    means[:, 7:] = pairs.sum(points[pairs.sample, 7:])
+    orientations = points[pairs.sample, ORIENTATION]
     for _ in range(max_iterations):
-        relative = quaternion.multiply(quaternion.conjugate(means[:, None, ORIENTATION]), orientations[None])
-        step = np.einsum("kn,knd->kd", weights, manifold.quat_log(relative))
+        relative = quaternion.multiply(quaternion.conjugate(means[pairs.component, ORIENTATION]), orientations)
+        step = pairs.sum(manifold.quat_log(relative))
         means[:, ORIENTATION] = quaternion.normalize(quaternion.multiply(means[:, ORIENTATION], manifold.quat_exp(step)))
         if np.max(np.linalg.norm(step, axis=-1)) < tol:
             return means
@@ -134,6 +134,23 @@ def karcher_means(points: np.ndarray, weights: np.ndarray, initial: np.ndarray |
         warnings.warn(f"Karcher mean did not converge in {max_iterations} iterations "
                       f"(last step {np.max(np.linalg.norm(step, axis=-1)):.2e})", RuntimeWarning, stacklevel=2)
     return means
+
+
+class _WeightedPairs:
+    """The (component, sample) pairs of a ``(K, N)`` weight table that matter, grouped by component."""
+
+    def __init__(self, weights: np.ndarray, relative_floor: float = 1e-12) -> None:
+        weights = np.asarray(weights, dtype=float)
+        weights = weights / weights.sum(axis=1, keepdims=True)
+        self.component, self.sample = np.nonzero(weights >= relative_floor * weights.max(axis=1, keepdims=True))
+        self.weight = weights[self.component, self.sample]
+        self.weight = self.weight / np.bincount(self.component, self.weight)[self.component]
+        self.starts = np.flatnonzero(np.diff(self.component, prepend=-1))
+
+    def sum(self, values: np.ndarray) -> np.ndarray:
+        """``Σ_n w_kn v_kn`` for every component k: per-pair values ``(P, ...)`` → ``(K, ...)``."""
+        weighted = values * self.weight.reshape((-1,) + (1,) * (values.ndim - 1))
+        return np.add.reduceat(weighted, self.starts, axis=0)
 
 
 def weighted_covariance(points: np.ndarray, mean: np.ndarray, weights: np.ndarray | None = None,
@@ -151,10 +168,9 @@ def weighted_covariance(points: np.ndarray, mean: np.ndarray, weights: np.ndarra
 def weighted_covariances(points: np.ndarray, means: np.ndarray, weights: np.ndarray,
                          regularization: np.ndarray = TRAJECTORY_REGULARIZATION) -> np.ndarray:
     """K weighted covariances of the same points about K means: ``(N, n)``, ``(K, n)``, ``(K, N)`` → ``(K, d, d)``."""
-    weights = np.asarray(weights, dtype=float)
-    weights = weights / weights.sum(axis=1, keepdims=True)
-    errors = manifold.log(means[:, None, :], points[None])                      # (K, N, d)
-    covariances = np.swapaxes(errors * weights[..., None], 1, 2) @ errors
+    pairs = _WeightedPairs(weights)
+    errors = manifold.log(means[pairs.component], points[pairs.sample])           # (P, d)
+    covariances = pairs.sum(errors[:, :, None] * errors[:, None, :])
     covariances = 0.5 * (covariances + np.swapaxes(covariances, 1, 2))
     return covariances + np.diag(regularization_for(errors.shape[-1], regularization))
 
