@@ -2,7 +2,7 @@
 
 :func:`approach_demonstrations` plays a teacher who reaches an object from one of several sides:
 each demonstration starts at a random pose above the table, passes a pre-grasp via-point and ends at
-the grasp pose, both fixed *relative to the object*, with minimum-jerk timing, a speed varied by ±20%
+the grasp pose, both fixed *relative to the object*, where the gripper closes and holds, with minimum-jerk timing, a speed varied by ±20%
 and millimetre noise. Every instance (branch) is a :class:`ApproachInstance`.
 """
 
@@ -65,16 +65,19 @@ def random_start_state(rng: np.random.Generator) -> np.ndarray:
 def approach_trajectory(start: np.ndarray, object_pose: np.ndarray, instance: ApproachInstance, n_samples: int,
                         rng: np.random.Generator, noise: float = 0.001) -> np.ndarray:
     """Robot states ``(n_samples, 8)``: start → pre-grasp → grasp (world poses of the instance at
-    ``object_pose``), then the gripper closes during the last fifth."""
+    ``object_pose``), then the gripper closes (15% of the samples) and holds closed (the last 10%), so
+    that a model of the demonstrations ends in a closed-gripper component."""
     pregrasp = np.concatenate([frames.to_world(object_pose, instance.pregrasp), [OPEN_WIDTH]])
     grasp = np.concatenate([frames.to_world(object_pose, instance.grasp), [OPEN_WIDTH]])
-    n_reach = int(0.55 * n_samples)
-    n_close = int(0.2 * n_samples)
-    n_approach = n_samples - n_reach - n_close
+    n_reach = int(0.5 * n_samples)
+    n_close = int(0.15 * n_samples)
+    n_hold = int(0.1 * n_samples)
+    n_approach = n_samples - n_reach - n_close - n_hold
     reach = geodesic(start, pregrasp, minimum_jerk(n_reach))
     approach = geodesic(pregrasp, grasp, minimum_jerk(n_approach + 1)[1:])
-    closing = np.repeat(grasp[None], n_close, axis=0)
-    closing[:, 7] = OPEN_WIDTH + (CLOSED_WIDTH - OPEN_WIDTH) * minimum_jerk(n_close)
+    closing = np.repeat(grasp[None], n_close + n_hold, axis=0)
+    closing[:n_close, 7] = OPEN_WIDTH + (CLOSED_WIDTH - OPEN_WIDTH) * minimum_jerk(n_close)
+    closing[n_close:, 7] = CLOSED_WIDTH
     states = np.concatenate([reach, approach, closing])
     jitter = np.concatenate([rng.normal(scale=noise, size=(n_samples, 3)), rng.normal(scale=noise, size=(n_samples, 3)),
                              np.zeros((n_samples, 1))], axis=1)
