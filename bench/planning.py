@@ -20,14 +20,14 @@ Run: ``.venv/bin/python bench/planning.py``
 
 from __future__ import annotations
 
-import statistics
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from skillseq.models.durations import duration_log_pmf
+from timing import median_seconds
+
 from skillseq.geometry import manifold, quaternion
 from skillseq.planning import hsmm_viterbi, lqt
 
@@ -130,14 +130,8 @@ def cases() -> list[Case]:
 
 
 def median_ms(function: Callable[[], object], n_runs: int = N_RUNS) -> float:
-    """Median wall time of ``function()`` over ``n_runs`` calls after one warm-up call, in ms."""
-    function()
-    times = []
-    for _ in range(n_runs):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    """Median wall time of ``function()`` in ms (see :func:`timing.median_seconds`)."""
+    return 1e3 * median_seconds(function, n_runs)
 
 
 def time_viterbi(case: Case) -> float:

@@ -18,12 +18,10 @@ Run: ``.venv/bin/python bench/sequencing.py``
 
 from __future__ import annotations
 
-import statistics
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from timing import median_seconds
 
 import skillseq as ss
 from skillseq.geometry import frames as frame_ops
@@ -119,17 +117,6 @@ def paper_sized_skill(size: SkillSize, seed: int) -> ss.Skill:
     return ss.Skill(name=size.name, model=model, conditions=conditions)
 
 
-def median_seconds(function: Callable[[], object], n_runs: int = N_RUNS) -> float:
-    """Median wall time of ``function()`` over ``n_runs`` calls after one warm-up call, in seconds."""
-    function()
-    times = []
-    for _ in range(n_runs):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
 def main() -> None:
     """One markdown row per Table III sequence: our sizes and timings next to the paper's."""
     skills = {name: paper_sized_skill(size, seed) for seed, (name, size) in enumerate(TABLE_I.items())}
@@ -148,9 +135,9 @@ def main() -> None:
         log_emission = observation_log_emission(means, covariances, START, None, horizon)
         log_init, log_trans, log_exit = model.log_parameters()
         log_duration = model.duration_log_pmf(horizon)
-        compose = median_seconds(lambda: ss.Task.compose(sequence))
-        plan = median_seconds(lambda: task.plan(state))
-        viterbi = median_seconds(lambda: hsmm_viterbi(log_emission, log_init, log_trans, log_exit, log_duration))
+        compose = median_seconds(lambda: ss.Task.compose(sequence), N_RUNS)
+        plan = median_seconds(lambda: task.plan(state), N_RUNS)
+        viterbi = median_seconds(lambda: hsmm_viterbi(log_emission, log_init, log_trans, log_exit, log_duration), N_RUNS)
         row = ["·".join(names), model.n_components, model.n_edges, len(model.initial_components),
                len(model.final_components), horizon, f"{compose:.3f}", f"{plan:.3f}", f"{viterbi:.3f}",
                k, e, f"{k_i} / {k_f}", t, f"{t_compose} / {t_plan}"]

@@ -1,0 +1,18 @@
+"""Wall-clock timing shared by the benchmark scripts (run them as ``python bench/<name>.py``)."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+
+
+def median_seconds(function: Callable[[], object], n_runs: int) -> float:
+    """Median wall time of ``function()`` over ``n_runs`` calls after one warm-up call, in seconds."""
+    function()
+    times = []
+    for _ in range(n_runs):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
