@@ -203,7 +203,7 @@ def test_single_static_target_is_reached_and_quaternions_stay_unit():
 def test_iteration_converges_on_three_targets_with_large_rotations(rng, control_weight):
     means, covariances, start = three_targets(rng, 150, angles=(1.2, 2.0, 0.8))
     assert max(manifold.orientation_angle(start, m) for m in means) > 1.9
-    result = lqt.track(means, covariances, start, control_weight=control_weight)
+    result = lqt.track(means, covariances, start, control_weight=control_weight, tol=1e-6)   # check 13c's criterion
     assert result.converged
     assert result.nominal_change < 1e-6
     assert result.n_passes > 2  # the rotation really is curved: the T_{x_1} pass is not enough

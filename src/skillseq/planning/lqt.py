@@ -75,7 +75,15 @@ tenths of a second the reference nearly stops anyway (~1 cm/s). To bring it to r
 velocity drops by about 50× (bench and tests)."""
 
 DEFAULT_MAX_PASSES = 15
-DEFAULT_TOL = 1e-6
+DEFAULT_TOL = 1e-4
+"""Default convergence threshold on the nominal change ``max_t ‖Log_{x̄_t}(x_t)‖`` between passes.
+
+math.md §12.1 suggests 1e-6. The iteration converges linearly at a rate of about 1e-2 per pass and
+each pass returns the *new* rollout, so stopping at a change of 1e-4 (0.1 mm, 1e-4 S³-rad) leaves the
+reference within about 1e-6 of the fixed point (measured: at most 4e-7 at the paper's Table II
+sizes, bench/planning.py) — far below the millimetres an impedance controller tracks — and saves one
+of the usual four passes. Pass ``tol=1e-6`` for the stricter criterion.
+"""
 
 COST_RTOL = 1e-5
 """A pass is rejected when it raises J above ``(1 + COST_RTOL)`` times the lowest J seen so far.
