@@ -3,6 +3,7 @@
     skillseq demo                                   the main job (see ``skillseq demo --help``)
     skillseq learn DEMOS --name grasp --frames cap --components 28 -o grasp.skill
     skillseq show grasp.skill                       a summary of a skill file
+    skillseq show grasp.skill --figure grasp.png [--demos DEMOS]    ... and its figure (skillseq.plot)
 
 Every command prints one line ``skillseq: error: ...`` and exits with status 2 on bad input
 (missing or corrupt files, unknown frames, wrong arguments), 1 on an internal failure.
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skillseq.errors import SkillseqError
+from skillseq.errors import InvalidInput, SkillseqError
 
 EXIT_BAD_INPUT = 2
 
@@ -59,6 +60,9 @@ def _parser() -> argparse.ArgumentParser:
 
     show = commands.add_parser("show", help="print a summary of a skill file")
     show.add_argument("skill", type=Path, help="a .skill file")
+    show.add_argument("--figure", type=Path, metavar="PATH", help="also write the skill figure (components, HSMM "
+                      "graph, durations; needs matplotlib) to this PNG")
+    show.add_argument("--demos", type=Path, metavar="DEMOS", help="a .demos file or directory to draw in the figure")
     show.set_defaults(run=_show)
     return parser
 
@@ -78,6 +82,8 @@ def _learn(arguments: argparse.Namespace) -> int:
 
 def _show(arguments: argparse.Namespace) -> int:
     from skillseq.skill import Skill
+    if arguments.demos is not None and arguments.figure is None:
+        raise InvalidInput("--demos: only used to draw the figure; give --figure PATH too")
     skill = Skill.load(arguments.skill)
     print(f"{arguments.skill}: skill '{skill.name}': {_summary(skill)}")
     model = skill.model
@@ -87,6 +93,12 @@ def _show(arguments: argparse.Namespace) -> int:
         successors = ", ".join(f"{j} ({model.trans[k, j]:.2f})" for j in np.flatnonzero(model.trans[k]))
         print(f"| {k} | {model.duration_mean[k]:.1f} | {model.duration_std[k]:.1f} | {successors or '-'} | "
               f"{model.exit[k]:.2f} |")
+    if arguments.figure is not None:
+        from skillseq.demonstration import load_demonstrations
+        from skillseq.plot import plot_skill
+        demos = load_demonstrations(arguments.demos) if arguments.demos is not None else None
+        plot_skill(skill, demos, path=arguments.figure)
+        print(f"figure -> {arguments.figure}")
     return 0
 
 
