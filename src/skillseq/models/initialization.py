@@ -3,8 +3,9 @@
 * :func:`kbins_labels` — single-branch skills: every demonstration is cut into K equal time slices and
   slice k goes to component k (Calinon's k-bins).
 * :func:`kmeans_labels` — multi-branch skills: k-means++ (several restarts, lowest inertia kept) on
-  standardized per-sample features: position and ``Log_e(q)`` in every frame, the gripper, and the phase
-  ``t / T_m``. Branches then separate by where they go in the frames, not by time alone.
+  scaled per-sample features (:func:`sample_features`): position and orientation in every frame, the
+  gripper, and the phase ``t / T_m``. Branches then separate by where they go in the frames, not by time
+  alone.
 
 [decision] The orientation features are the entries of the rotation matrix R(q), not ``Log_e(q)`` as in
 math.md §6.3: ``Log_e`` jumps between ±(π/2)n where a demonstration passes a half turn (common for a tool
@@ -18,6 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from skillseq.errors import InvalidInput
 from skillseq.geometry import quaternion
 
 
@@ -27,20 +29,56 @@ def kbins_labels(lengths: Sequence[int], n_components: int) -> np.ndarray:
     return np.concatenate(labels)
 
 
-def sample_features(local_points: Sequence[np.ndarray]) -> np.ndarray:
-    """Standardized features ``(N, 12P + 2)`` of demos ``[(T_m, P, 8)]``: per frame position and R(q),
-    gripper, phase; every column divided by its standard deviation (constant columns are left as they are)."""
-    rows = []
+FEATURE_SCALINGS = ("column", "block")
+"""How :func:`sample_features` scales the k-means features (see there)."""
+
+
+def sample_features(local_points: Sequence[np.ndarray], scaling: str = "column") -> np.ndarray:
+    """Scaled features ``(N, 12P + 2)`` of demos ``[(T_m, P, 8)]``: per frame position and R(q), gripper, phase.
+
+    ``scaling="column"`` (default): every column is divided by its standard deviation (constant columns are
+    left as they are). ``scaling="block"``: each frame's position block (3 columns) and rotation block (9
+    columns) is divided by the square root of its total variance, and the gripper and the phase
+    ``t / (T_m − 1)`` are scaled to variance P each; every frame then weighs the same and time and the
+    gripper together weigh as much as all frames, whatever the number of frames P.
+
+    [decision] Why "block" exists: per column, an entry that barely varies (a rotation entry of a hand that
+    keeps its orientation up to a few degrees between demonstrations) weighs as much as a whole motion, and
+    with several frames the phase is one column among 12P + 2. On the simulated re_orient skill (frames
+    {cap, r, g}, 18 demonstrations, K = 12, B = 2) k-means then clusters demonstrations by such small
+    offsets instead of by phase, and EM ends with 2–3 long components per demonstration in parallel; with
+    "block" each demonstration decodes to a 5–6 component chain. The default stays "column": on the
+    synthetic top/side approaches (one frame, random starts) "block" lets the two branches share their
+    start component, as in the paper's Fig. 3, which tests/models/test_learning.py rules out.
+    """
+    if scaling not in FEATURE_SCALINGS:
+        raise InvalidInput(f"feature_scaling: expected one of {FEATURE_SCALINGS}, got {scaling!r}")
+    positions, rotations, grippers, phases = [], [], [], []
     for points in local_points:
         length = len(points)
-        position = points[:, :, :3].reshape(length, -1)
-        rotation = quaternion.to_matrix(points[:, :, 3:7]).reshape(length, -1)
-        gripper = points[:, 0, 7:8]
-        phase = (np.arange(length) / max(length - 1, 1))[:, None]
-        rows.append(np.concatenate([position, rotation, gripper, phase], axis=1))
-    features = np.concatenate(rows)
-    spread = features.std(axis=0)
-    return features / np.where(spread > 1e-12, spread, 1.0)
+        positions.append(points[:, :, :3].reshape(length, -1))
+        rotations.append(quaternion.to_matrix(points[:, :, 3:7]).reshape(length, -1))
+        grippers.append(points[:, 0, 7:8])
+        phases.append((np.arange(length) / max(length - 1, 1))[:, None])
+    position, rotation = np.concatenate(positions), np.concatenate(rotations)
+    gripper, phase = np.concatenate(grippers), np.concatenate(phases)
+    if scaling == "column":
+        features = np.concatenate([position, rotation, gripper, phase], axis=1)
+        spread = features.std(axis=0)
+        return features / np.where(spread > 1e-12, spread, 1.0)
+    n_frames = local_points[0].shape[1]
+    blocks = []
+    for p in range(n_frames):
+        blocks += [position[:, 3 * p:3 * p + 3], rotation[:, 9 * p:9 * p + 9]]
+    scaled = [block / _spread(block) for block in blocks]
+    scaled += [np.sqrt(n_frames) * gripper / _spread(gripper), np.sqrt(n_frames) * phase / _spread(phase)]
+    return np.concatenate(scaled, axis=1)
+
+
+def _spread(block: np.ndarray) -> float:
+    """Square root of the total variance of the columns of ``block (N, D)``; 1 for a constant block."""
+    spread = float(np.sqrt(block.var(axis=0).sum()))
+    return spread if spread > 1e-12 else 1.0
 
 
 def kmeans_labels(features: np.ndarray, n_components: int, rng: np.random.Generator, restarts: int = 10,

@@ -58,7 +58,8 @@ class LearningResult:
 def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_components: int, *, seed: int = 0,
                  branches: int = 1, max_iterations: int = 100, tol: float = 1e-5,
                  regularization: np.ndarray = gaussian.TRAJECTORY_REGULARIZATION,
-                 min_duration_std: float = DEFAULT_MIN_DURATION_STD, skill_name: str = "",
+                 min_duration_std: float = DEFAULT_MIN_DURATION_STD, feature_scaling: str = "column",
+                 skill_name: str = "",
                  on_iteration: Callable[[int, float], None] | None = None) -> LearningResult:
     """Learn Θ from demonstrations already expressed in every frame.
 
@@ -71,6 +72,8 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         max_iterations, tol: EM stops when the gain is below ``tol·|LL|`` after ≥ 5 iterations.
         regularization: per tangent coordinate variance floor ``(7,)``.
         min_duration_std: σ_min of the durations, in steps.
+        feature_scaling: ``"column"`` or ``"block"``, how the k-means++ features of a multi-branch skill are
+            scaled (:func:`skillseq.models.initialization.sample_features`).
         on_iteration: called with (iteration, log-likelihood) after each E-step (progress display).
     """
     lengths = np.array([len(points) for points in local_points])
@@ -91,7 +94,8 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         trans[-1, -1] = 1.0
         init = np.eye(n_components)[0]
     else:
-        labels = kmeans_labels(sample_features(local_points), n_components, np.random.default_rng(seed))
+        features = sample_features(local_points, feature_scaling)
+        labels = kmeans_labels(features, n_components, np.random.default_rng(seed))
         trans = np.full((n_components, n_components), 1.0 / n_components)
         init = np.full(n_components, 1.0 / n_components)
     hard = np.eye(n_components)[labels].T                               # (K, N)
