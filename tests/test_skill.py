@@ -181,3 +181,15 @@ def test_decoding_a_demonstration_follows_its_branch(two_way):
         assert path.shape == (demo.n_samples,)
         finals.setdefault(demo.label, set()).add(int(path[-1]))
     assert len(finals["top"]) == len(finals["side"]) == 1 and finals["top"] != finals["side"]
+
+
+def test_skill_with_the_robot_frame_evaluates_without_warnings():
+    """Early components of a skill with frames {cap, r} have broad factors far apart; their product
+    used to cycle (Gauss–Newton overshoot) and warn. Any warning here fails the test."""
+    import warnings
+    demos = synthetic.approach_demonstrations(20, (synthetic.TOP, synthetic.SIDE), seed=0)
+    skill = ss.Skill.learn("grasp", demos, ["cap", "r"], 12, seed=0, branches=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for demo in demos:
+            skill.decode(demo)

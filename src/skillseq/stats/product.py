@@ -4,8 +4,14 @@ For factors ``(μ_i, Σ_i)`` already in the world frame, iterate at the current 
 
     Λ̃_i = Γ_{μ_i→μ} Σ_i⁻¹ Γᵀ,   e_i = Log_μ(μ_i),   Δ = (Σ_i Λ̃_i)⁻¹ Σ_i Λ̃_i e_i,   μ ← Exp_μ(Δ)
 
-until ‖Δ‖ < 1e-10, then ``Σ̂ = (Σ_i Λ̃_i)⁻¹`` at the final μ. In Euclidean space this is eq. (1) in one
-iteration. The start is the factor with the smallest ``log det Σ_i`` (the most certain one).
+until μ moves less than 1e-10, then ``Σ̂ = (Σ_i Λ̃_i)⁻¹`` at the final μ. In Euclidean space this is
+eq. (1) in one iteration. The start is the factor with the smallest ``log det Σ_i`` (the most certain one).
+
+Each step is backtracked (α = 1, ½, ¼, …) so that it never increases
+``J(μ) = Σ_i Log_{μ_i}(μ)ᵀ Σ_i⁻¹ Log_{μ_i}(μ)``, −2 log of the product density: with broad factors far
+apart (seen with the robot frame "r" early in a skill) full steps overshoot and cycle. The result is
+therefore the mode of the product density, which equals the plain iteration's fixed point up to the
+curvature terms Gauss–Newton neglects.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from skillseq.stats.gaussian import log_det, precision
 
 
 def gaussian_product(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray | None = None,
-                     max_iterations: int = 50, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+                     max_iterations: int = 100, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
     """Products of P factors for K Gaussians at once (eq. (1)).
 
     Args:
@@ -43,26 +49,62 @@ def gaussian_product(means: np.ndarray, covariances: np.ndarray, mask: np.ndarra
     mean = means[np.arange(n_products), start]
     alone = mask.sum(axis=1) == 1
     active = ~alone                     # rows still iterating; a single factor is its own product
+    objective = _objective(mean, means, precisions)
     for _ in range(max_iterations):
         if not active.any():
             break
-        _, step = _weighted_step(mean[active], means[active], precisions[active])
-        moved = manifold.exp(mean[active], step)
+        rows = np.flatnonzero(active)
+        _, step = _weighted_step(mean[rows], means[rows], precisions[rows])
+        moved, value, improved = _line_search(mean[rows], step, objective[rows], means[rows], precisions[rows])
         # Measure the change on the manifold, not the step: a step of length π on S³ maps q to −q, the
         # same orientation, and would otherwise look like a non-converging iteration.
-        change = manifold.distance(mean[active], moved)
-        mean[active] = moved
-        active[np.flatnonzero(active)[change < tol]] = False
+        change = manifold.distance(mean[rows], moved)
+        mean[rows], objective[rows] = moved, value
+        active[rows[(change < tol) | ~improved]] = False
     else:
-        if active.any():
+        # Gauss–Newton neglects the curvature terms, so strongly curved products (broad factors far
+        # apart) converge only linearly; a last change below 1e-6 (a micrometre, a micro-radian) is
+        # converged for every use of the product.
+        if active.any() and change.max() > 1e-6:
             warnings.warn(f"Gaussian product did not converge in {max_iterations} iterations for "
-                          f"{int(active.sum())} of {n_products} components", RuntimeWarning, stacklevel=2)
+                          f"{int(active.sum())} of {n_products} components (last change {change.max():.1e})",
+                          RuntimeWarning, stacklevel=2)
     total, _ = _weighted_step(mean, means, precisions)
     covariance = np.linalg.inv(total)
     covariance = 0.5 * (covariance + np.swapaxes(covariance, -1, -2))
     covariance[alone] = covariances[alone, start[alone]]
     mean[alone] = means[alone, start[alone]]
     return (mean[0], covariance[0]) if single else (mean, covariance)
+
+
+def _objective(mean: np.ndarray, means: np.ndarray, precisions: np.ndarray) -> np.ndarray:
+    """``J(μ) = Σ_i Log_{μ_i}(μ)ᵀ Λ_i Log_{μ_i}(μ)`` ``(K,)``: −2 log of the product density at μ, up to a constant."""
+    errors = manifold.log(means, mean[:, None, :])                             # (K, P, d)
+    return np.einsum("kpi,kpij,kpj->k", errors, precisions, errors)
+
+
+def _line_search(mean: np.ndarray, step: np.ndarray, objective: np.ndarray, means: np.ndarray,
+                 precisions: np.ndarray, max_halvings: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``Exp_μ(α Δ)`` with the largest α ∈ {1, ½, ¼, …} that does not increase J.
+
+    Returns the new means, their J and whether J could still be lowered (False: μ is stationary to
+    machine precision). Needed when broad factors lie far apart: the transported precisions then change
+    along a step and full Gauss–Newton steps overshoot and cycle.
+    """
+    scale = np.ones(len(mean))
+    result, value = mean.copy(), objective.copy()
+    pending = np.ones(len(mean), bool)
+    for _ in range(max_halvings):
+        rows = np.flatnonzero(pending)
+        trial = manifold.exp(mean[rows], scale[rows, None] * step[rows])
+        trial_value = _objective(trial, means[rows], precisions[rows])
+        accepted = trial_value <= objective[rows]
+        result[rows[accepted]], value[rows[accepted]] = trial[accepted], trial_value[accepted]
+        pending[rows[accepted]] = False
+        if not pending.any():
+            break
+        scale[pending] *= 0.5
+    return result, value, ~pending
 
 
 def _weighted_step(mean: np.ndarray, means: np.ndarray, precisions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
