@@ -185,14 +185,24 @@ def _place(cell: Cell, name: str, target: np.ndarray, rng: np.random.Generator, 
 
 def script_re_orient(cell: Cell, instance: str, rng: np.random.Generator) -> list[Waypoint]:
     """Carry the flat-grasped cap to the edge (right for flat_left, left for flat_right), standing it
-    up on the way (±90° about the closing axis), set it down 30 mm from the edge, release, back out."""
+    up on the way (±90° about the closing axis), set it down 30 mm from the edge, release, back out, and
+    turn the hand to pointing down above the cap (the ready pose grasps start from)."""
     edge = sk.reorient_edge(instance)
     position = sk.edge_place_position(edge, cell.layout) + [rng.uniform(-0.015, 0.015), rng.uniform(-0.003, 0.003),
                                                            0.002]
     target = np.concatenate([position, rotation_about("z", rng.uniform(-0.07, 0.07))])
     held = _in_hand(cell, "cap")
     approach = quaternion.rotate(frames.compose(target, held)[3:], np.array([0.0, 0.0, 1.0]))
-    return _place(cell, "cap", target, rng, approach_height=0.06, retreat=-0.08 * approach)
+    waypoints = _place(cell, "cap", target, rng, approach_height=0.06, retreat=-0.08 * approach)
+    # The teacher ends in the ready pose the grasp demonstrations start from (hand pointing down, above the
+    # work area): the next skill of a1' is a top grasp, and eq. (4) joins re_orient's final condition to
+    # grasp's preconditions. Ending with the hand horizontal beside the cap matched a *flat* grasp's start
+    # seen from the cap (a horizontal hand beside a standing cap looks, in the cap frame, like a downward
+    # hand above a flat one), so the planner chose a flat grasp of the standing cap.
+    ready = random_start_pose(rng, "grasp")
+    ready[:2] = waypoints[-1].pose[:2] + rng.uniform(-0.02, 0.02, 2)
+    waypoints.append(Waypoint(ready, GRIPPER_OPEN, 1.0, 0.1))
+    return waypoints
 
 
 def script_translate(cell: Cell, instance: str, rng: np.random.Generator) -> list[Waypoint]:
