@@ -1,8 +1,14 @@
 """The ``skillseq`` command line.
 
     skillseq demo                                   the main job (see ``skillseq demo --help``)
+    skillseq demos generate --skill grasp --count 35 --seed 0 --out DIR     (simulated cell)
     skillseq learn DEMOS --name grasp --frames cap --components 28 -o grasp.skill
-    skillseq show grasp.skill                       a summary of a skill file
+    skillseq compose pick.skill insert.skill -o task.task
+    skillseq plan task.task --state state.json --goal goal.json
+    skillseq show grasp.skill [--figure fig.png]    a summary (and figure) of a skill file
+
+State files are JSON: ``{"robot": [x, y, z, qw, qx, qy, qz, gripper], "objects": {"cap": [x, y, z, qw, qx,
+qy, qz], ...}}``; a goal file holds ``{"robot": [...]}`` (or just the 8-vector).
     skillseq show grasp.skill --figure grasp.png [--demos DEMOS]    ... and its figure (skillseq.plot)
 
 Every command prints one line ``skillseq: error: ...`` and exits with status 2 on bad input
@@ -58,6 +64,31 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("-o", "--output", type=Path, required=True, help="skill file to write")
     learn.set_defaults(run=_learn)
 
+    demos = commands.add_parser("demos", help="demonstrations of the simulated cell")
+    demos_commands = demos.add_subparsers(title="demos commands", metavar="COMMAND")
+    generate = demos_commands.add_parser("generate", help="record scripted demonstrations of a skill in the "
+                                         "simulated cell (needs the sim extra)")
+    generate.add_argument("--skill", required=True, help="grasp, re_orient, translate, attach, drop, pick or insert")
+    generate.add_argument("--count", type=int, required=True, help="number of demonstrations")
+    generate.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    generate.add_argument("--out", type=Path, required=True, help="directory; writes <skill>.demos into it")
+    generate.set_defaults(run=_generate)
+
+    compose = commands.add_parser("compose", help="cascade skills into one task model (the paper's Alg. 1)")
+    compose.add_argument("skills", type=Path, nargs="+", help=".skill files in task order")
+    compose.add_argument("--weighting", choices=("paper", "feasibility"), default="paper",
+                         help="transition weighting between skills (eq. 4; default paper)")
+    compose.add_argument("--temperature", type=float, default=1.0, help="τ of eq. (4) (default 1)")
+    compose.add_argument("-o", "--output", type=Path, required=True, help="task file to write")
+    compose.set_defaults(run=_compose)
+
+    plan = commands.add_parser("plan", help="plan the most likely state sequence of a task from a state to a goal")
+    plan.add_argument("task", type=Path, help="a .task file")
+    plan.add_argument("--state", type=Path, required=True, help="JSON file of the initial system state")
+    plan.add_argument("--goal", type=Path, help="JSON file of the goal robot state (default: none)")
+    plan.add_argument("--horizon", type=int, help="time steps (default: sum of the skills' mean lengths)")
+    plan.set_defaults(run=_plan)
+
     show = commands.add_parser("show", help="print a summary of a skill file")
     show.add_argument("skill", type=Path, help="a .skill file")
     show.add_argument("--figure", type=Path, metavar="PATH", help="also write the skill figure (components, HSMM "
@@ -80,6 +111,81 @@ def _learn(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def _generate(arguments: argparse.Namespace) -> int:
+    try:
+        from skillseq.sim.demonstrator import generate_demonstrations
+        from skillseq.sim.skills import SKILLS
+    except ModuleNotFoundError as exc:
+        raise InvalidInput(f"demos generate needs the simulator: pip install 'skillseq[sim]' ({exc})") from None
+    if arguments.skill not in SKILLS:
+        raise InvalidInput(f"--skill: unknown skill '{arguments.skill}'; known: {', '.join(SKILLS)}")
+    if arguments.count < 1:
+        raise InvalidInput(f"--count: must be at least 1, got {arguments.count}")
+    demos = generate_demonstrations(arguments.skill, arguments.count, arguments.seed, arguments.out, progress=True)
+    print(f"{len(demos)} demonstrations of '{arguments.skill}' -> {arguments.out / (arguments.skill + '.demos')}")
+    return 0
+
+
+def _compose(arguments: argparse.Namespace) -> int:
+    from skillseq.skill import Skill
+    from skillseq.task import Task
+    skills = [Skill.load(path) for path in arguments.skills]
+    start = time.perf_counter()
+    task = Task.compose(skills, transition_weighting=arguments.weighting, temperature=arguments.temperature)
+    task.save(arguments.output)
+    model = task.model
+    print(f"composed {' · '.join(skill.name for skill in skills)} in {time.perf_counter() - start:.3f} s: "
+          f"K = {model.n_components}, {model.n_edges} edges, {len(model.initial_components)} initial and "
+          f"{len(model.final_components)} final components, mean length {model.mean_length} steps "
+          f"-> {arguments.output}")
+    return 0
+
+
+def _plan(arguments: argparse.Namespace) -> int:
+    from skillseq.task import Task
+    task = Task.load(arguments.task)
+    state = read_state(arguments.state)
+    goal = read_goal(arguments.goal) if arguments.goal is not None else None
+    start = time.perf_counter()
+    plan = task.plan(state, goal=goal, horizon=arguments.horizon)
+    elapsed = time.perf_counter() - start
+    print(f"planned {plan.horizon} steps in {elapsed:.3f} s, log-likelihood {plan.log_likelihood:.2f}")
+    print("| skill | steps | components (own indices) |")
+    print("|---|---|---|")
+    for segment in plan.segments:
+        runs = [int(k) for i, k in enumerate(segment.original) if i == 0 or segment.original[i - 1] != k]
+        print(f"| {segment.position}: {segment.skill} | {segment.start}–{segment.stop} | {runs} |")
+    return 0
+
+
+def read_state(path: Path):
+    """A :class:`skillseq.State` from a JSON file ``{"robot": [8], "objects": {name: [7]}}``."""
+    from skillseq.state import State
+    record = _read_json(path)
+    if not isinstance(record, dict) or "robot" not in record:
+        raise InvalidInput(f"{path}: expected a JSON object with 'robot' (8 numbers) and 'objects'")
+    try:
+        return State(robot=record["robot"], objects=record.get("objects", {}))
+    except SkillseqError as exc:
+        raise InvalidInput(f"{path}: {exc}") from None
+
+
+def read_goal(path: Path) -> np.ndarray:
+    """A goal robot state ``(8,)`` from a JSON file holding ``{"robot": [8]}`` or the 8-vector itself."""
+    from skillseq import validation
+    record = _read_json(path)
+    values = record.get("robot") if isinstance(record, dict) else record
+    return validation.robot_states(values, f"{path}: goal", ndim=1)
+
+
+def _read_json(path: Path):
+    import json
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise InvalidInput(f"{path}: not valid JSON ({exc})") from None
+
+
 def _show(arguments: argparse.Namespace) -> int:
     from skillseq.skill import Skill
     if arguments.demos is not None and arguments.figure is None:
@@ -95,7 +201,10 @@ def _show(arguments: argparse.Namespace) -> int:
               f"{model.exit[k]:.2f} |")
     if arguments.figure is not None:
         from skillseq.demonstration import load_demonstrations
-        from skillseq.plot import plot_skill
+        try:
+            from skillseq.plot import plot_skill
+        except ModuleNotFoundError as exc:
+            raise InvalidInput(f"--figure needs matplotlib: pip install 'skillseq[plot]' ({exc})") from None
         demos = load_demonstrations(arguments.demos) if arguments.demos is not None else None
         plot_skill(skill, demos, path=arguments.figure)
         print(f"figure -> {arguments.figure}")

@@ -1,0 +1,65 @@
+"""The command line: every command on small inputs, and bad inputs give one line and exit status 2."""
+
+import json
+
+import numpy as np
+import pytest
+
+import skillseq as ss
+from skillseq import synthetic
+from skillseq.cli import main
+from skillseq.geometry import frames
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cli")
+    ss.save_demonstrations(folder / "grasp.demos", synthetic.approach_demonstrations(8, (synthetic.TOP, synthetic.SIDE), seed=0))
+    cap = np.array([0.5, 0.05, 0.0, 1.0, 0.0, 0.0, 0.0])
+    start = synthetic.random_start_state(np.random.default_rng(0))
+    (folder / "state.json").write_text(json.dumps({"robot": start.tolist(), "objects": {"cap": cap.tolist()}}))
+    goal = np.r_[frames.to_world(cap, synthetic.SIDE.grasp), 0.0]
+    (folder / "goal.json").write_text(json.dumps({"robot": goal.tolist()}))
+    return folder
+
+
+def test_learn_show_compose_plan(files, capsys):
+    assert main(["learn", str(files / "grasp.demos"), "--name", "grasp", "--frames", "cap", "--components", "6",
+                 "--branches", "2", "-o", str(files / "grasp.skill")]) == 0
+    assert "learned 'grasp' from 8 demonstrations" in capsys.readouterr().out
+    assert main(["show", str(files / "grasp.skill")]) == 0
+    assert "| component | duration mean" in capsys.readouterr().out
+    assert main(["compose", str(files / "grasp.skill"), "-o", str(files / "grasp.task")]) == 0
+    assert "composed grasp" in capsys.readouterr().out
+    assert main(["plan", str(files / "grasp.task"), "--state", str(files / "state.json"),
+                 "--goal", str(files / "goal.json")]) == 0
+    printed = capsys.readouterr().out
+    assert "| 0: grasp |" in printed and "log-likelihood" in printed
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["show", "missing.skill"], "missing.skill: no such file"),
+    (["learn", "missing.demos", "--name", "x", "--frames", "cap", "--components", "3", "-o", "x.skill"], "missing.demos"),
+    (["learn", "{dir}/grasp.demos", "--name", "x", "--frames", "peg", "--components", "3", "-o", "{dir}/x.skill"],
+     "frame(s) ['peg']"),
+    (["show", "{dir}/grasp.demos"], "expected a 'skill' file"),
+    (["plan", "{dir}/grasp.skill", "--state", "{dir}/state.json"], "expected a 'task' file"),
+    (["plan", "{dir}/grasp.task", "--state", "{dir}/goal.json"], "frame 'cap' is neither an object"),
+    (["plan", "{dir}/grasp.task", "--state", "{dir}/bad.json"], "not valid JSON"),
+    (["demos", "generate", "--skill", "fly", "--count", "1", "--out", "{dir}"], "unknown skill 'fly'"),
+])
+def test_bad_input_gives_one_line_and_status_2(files, capsys, arguments, message):
+    (files / "bad.json").write_text("{not json")
+    if not (files / "grasp.task").exists():
+        test_learn_show_compose_plan(files, capsys)
+        capsys.readouterr()
+    status = main([a.replace("{dir}", str(files)) for a in arguments])
+    error = capsys.readouterr().err
+    assert status == 2
+    assert error.startswith("skillseq: error: ") and error.count("\n") == 1
+    assert message in error
+
+
+def test_no_command_prints_help(capsys):
+    assert main([]) == 2
+    assert "commands" in capsys.readouterr().out
