@@ -51,7 +51,14 @@ def _parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser("demo", help="run the main demonstration job and print its tables")
     demo.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    demo.add_argument("--trials", type=int, default=10, help="reproductions per skill instance (default 10)")
+    demo.add_argument("--trials", type=int, default=10, help="execution trials per task sequence (default 10)")
+    demo.add_argument("--quick", action="store_true", help="a smoke run: two demonstrations per skill instance, "
+                      "one trial per sequence, no single-skill trials in the cell (about two minutes)")
+    demo.add_argument("--out", type=Path, default=Path("skillseq-report"),
+                      help="report folder (default ./skillseq-report)")
+    demo.add_argument("--cache", type=Path, default=None, help="demonstration cache (default $SKILLSEQ_CACHE or "
+                      "~/.cache/skillseq/demonstrations)")
+    demo.add_argument("--workers", type=int, default=2, help="processes for the simulator (default 2)")
     demo.set_defaults(run=_demo)
 
     learn = commands.add_parser("learn", help="learn a skill from a demonstrations file or directory")
@@ -219,38 +226,13 @@ def _summary(skill) -> str:
 
 
 def _demo(arguments: argparse.Namespace) -> int:
-    """Learn a two-branch grasp from synthetic demonstrations and reproduce it for new object poses."""
-    from skillseq import synthetic
-    from skillseq.geometry import frames, manifold
-    from skillseq.skill import Skill
-    from skillseq.state import State
+    """The main job (:mod:`skillseq.experiment`): demonstrations, learning, composition, execution in the
+    simulated cell; prints the tables and writes the report folder."""
+    from skillseq.experiment import run_experiment
 
-    instances = (synthetic.TOP, synthetic.SIDE)
-    demos = synthetic.approach_demonstrations(12, instances, seed=arguments.seed)
-    start = time.perf_counter()
-    skill = Skill.learn("grasp", demos, frames=["cap"], n_components=8, branches=2, seed=arguments.seed)
-    print(f"learned '{skill.name}' in {time.perf_counter() - start:.2f} s: {_summary(skill)}\n")
-    rng = np.random.default_rng(arguments.seed + 1)
-    print("| instance | trials | branch chosen right | final position error [mm] | final orientation error [deg] | "
-          "plan + LQT [ms] |")
-    print("|---|---|---|---|---|---|")
-    for instance in instances:
-        rows = []
-        for _ in range(arguments.trials):
-            cap, robot = synthetic.random_object_pose(rng), synthetic.random_start_state(rng)
-            goal = np.r_[frames.to_world(cap, instance.grasp), synthetic.CLOSED_WIDTH]
-            state = State(robot, {"cap": cap})
-            start = time.perf_counter()
-            reproduction = skill.reproduce(state, goal=goal)
-            elapsed = time.perf_counter() - start
-            # the right branch ends in the final component whose mean lies at this instance's grasp
-            means, _ = skill.global_gaussians(state)
-            final = skill.model.final_components
-            right_final = final[np.argmin(manifold.distance(means[final, :7], goal[:7]))]
-            end = reproduction.poses[-1]
-            rows.append((reproduction.components[-1] == right_final, np.linalg.norm(end[:3] - goal[:3]),
-                         manifold.orientation_angle(end[:7], goal[:7]), elapsed))
-        rows = np.array(rows, dtype=float)
-        print(f"| {instance.name} | {len(rows)} | {int(rows[:, 0].sum())}/{len(rows)} | {1e3 * rows[:, 1].mean():.2f} | "
-              f"{np.degrees(rows[:, 2]).mean():.2f} | {1e3 * np.median(rows[:, 3]):.1f} |")
+    result = run_experiment(arguments.out, seed=arguments.seed, trials=arguments.trials, quick=arguments.quick,
+                            cache_dir=arguments.cache, workers=arguments.workers, log=print)
+    print()
+    print(result.markdown)
+    print(f"report: {result.out_dir} ({len(result.files)} files); total {result.timings['total']:.0f} s")
     return 0

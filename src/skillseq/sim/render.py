@@ -92,10 +92,12 @@ class VideoRecorder:
     simulated time has advanced by ``1/fps`` since the last one.
     """
 
-    def __init__(self, cell: Cell, fps: int = 25, width: int = 640, height: int = 480, camera: str = "cell"):
+    def __init__(self, cell: Cell, fps: int = 25, width: int = 640, height: int = 480, camera: str = "cell",
+                 shadows: bool = True):
         self.fps = fps
         self.frames: list[np.ndarray] = []
-        self._renderer = FrameRenderer(cell, width, height, camera, shadows=True)
+        # shadows cost ~2.5× per frame on the CPU rasteriser (0.28 s vs 0.1 s at 320×240)
+        self._renderer = FrameRenderer(cell, width, height, camera, shadows=shadows)
         self._next = 0.0
         self.cell = cell
 
@@ -103,6 +105,11 @@ class VideoRecorder:
         if self.cell.time + 1e-9 >= self._next:
             self.frames.append(self._renderer.frame())
             self._next += 1.0 / self.fps
+
+    def hold(self, seconds: float = 1.0) -> None:
+        """Append a still of the current state lasting ``seconds`` (e.g. to show the outcome at the end)."""
+        still = self._renderer.frame()
+        self.frames.extend([still] * max(1, int(round(seconds * self.fps))))
 
     def save(self, path: str | Path) -> Path:
         self._renderer.close()
@@ -120,7 +127,5 @@ def record_scripted_task(sequence: str, seed: int, path: str | Path, fps: int = 
     demonstrator = ScriptedDemonstrator()
     recorder = VideoRecorder(demonstrator.cell, fps=fps, width=width, height=height)
     run = run_scripted_task(sequence, seed, hook=recorder.callback, demonstrator=demonstrator)
-    # a short still at the end so that the result can be seen
-    for _ in range(fps):
-        recorder.frames.append(recorder.frames[-1])
+    recorder.hold(1.0)  # a short still at the end so that the result can be seen
     return recorder.save(path), bool(run.verdict)
