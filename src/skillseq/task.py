@@ -123,9 +123,11 @@ class Task:
                 with the same ``dt``. A skill may appear several times.
             temperature: τ_KL of eq. (4) (1 = the paper).
             divergence: ``"variational"`` (Hershey–Olsen, default) or ``"matched"`` KL between condition GMMs.
-            transition_weighting: ``"paper"`` (softmax over the next skill's initial components) or
+            transition_weighting: ``"paper"`` (softmax over the next skill's initial components),
                 ``"feasibility"`` (unnormalized ``exp(−c/τ)``: a junction whose end state matches no
-                precondition of the next skill loses probability; math.md §10).
+                precondition of the next skill loses probability; math.md §10) or ``"relative"``
+                (``exp(−(c − min c)/τ)``: the plans of "feasibility", without underflow when all costs of a
+                junction are large).
             prune_below: eq. (4) weights below this become 0 (0 = no pruning).
             anchors: ``{entity: frame}`` overriding the anchor frames of eq. (5).
         Returns:

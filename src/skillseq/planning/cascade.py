@@ -40,7 +40,7 @@ from skillseq.stats import gaussian, kl
 
 Divergence = Literal["variational", "matched"]
 _DIVERGENCES = ("variational", "matched")
-_WEIGHTINGS = ("paper", "feasibility")
+_WEIGHTINGS = ("paper", "feasibility", "relative")
 _PADDING_MEAN = np.r_[IDENTITY_POSE, 0.0]
 
 
@@ -58,7 +58,9 @@ class CascadeOptions:
             with the task (see :func:`junction_costs`).
         transition_weighting: ``"paper"`` — softmax over Θ₂'s initial components, so every final component
             passes its whole exit mass on; ``"feasibility"`` — ``exp(−c/τ)`` unnormalized, so a junction
-            whose final state matches no precondition loses probability (math.md §10).
+            whose final state matches no precondition loses probability (math.md §10); ``"relative"`` —
+            ``exp(−(c − min c)/τ)``, the same plans as "feasibility" without underflowing to an infeasible
+            task when every cost of a junction is large (:func:`skillseq.stats.kl.transition_log_weights`).
         prune_below: eq. (4) weights below this threshold become 0 (paper §VI-C); 0 disables pruning.
         anchors: optional ``{entity: frame}`` overriding the anchor frame p̂ of eq. (5) for an entity.
     """

@@ -30,6 +30,10 @@ from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, ImpedanceContro
 from skillseq.sim.predicates import Verdict, skill_succeeded
 from skillseq.sim.scene import CapState, InitialState, rotation_about, sample_initial_state
 
+DEMONSTRATOR_VERSION = 2
+"""Bumped whenever the scripts, the cell or the controller change what a seed records (caches of
+demonstrations, e.g. :mod:`skillseq.experiment`'s, are keyed by it). 2: re_orient ends in the ready pose."""
+
 CLOSED = 0.0          # reference width that closes the gripper (the servo force limit decides the grip)
 SPEED_RANGE = (0.8, 1.2)  # ± 20 % speed variation of the teacher
 SETTLE = 0.3          # s recorded at rest after the last via-point

@@ -274,7 +274,7 @@ def _check_same_space(means_f: np.ndarray, covs_f: np.ndarray, means_g: np.ndarr
 # --------------------------------------------------------------------------------------------------
 # eq. (4): transitions between skills
 
-TransitionMode = Literal["paper", "feasibility"]
+TransitionMode = Literal["paper", "feasibility", "relative"]
 
 
 def transition_log_weights(costs: np.ndarray, temperature: float = 1.0, mode: TransitionMode = "paper",
@@ -288,6 +288,12 @@ def transition_log_weights(costs: np.ndarray, temperature: float = 1.0, mode: Tr
     * ``mode="feasibility"``: ``ã = exp(−max(c, 0)/τ)`` without normalization, so every entry is ≤ 1 and a
       final component whose end matches no precondition passes on little mass. Costs are clipped at 0
       because a variational GMM divergence can be slightly negative, and only c ≥ 0 guarantees ã ≤ 1.
+    * ``mode="relative"``: feasibility relative to the junction's best pair, ``ã = exp(−(c − min c)/τ)``
+      (min over all finite entries). Every path through the composed model crosses each junction once, so
+      this scales all of them by the same factor and s* is that of "feasibility" (restrict_final=True);
+      but the best pair keeps weight 1, where "feasibility" underflows to a zero transition (an
+      infeasible task) once every cost of the junction exceeds ~745 nats (float64), which happens with
+      few or very consistent demonstrations.
 
     Pruning (paper §VI-C): entries with ``ã < prune_below`` become 0 (log weight −∞); in paper mode the
     row is then renormalized. In paper mode the largest entry of a row is never pruned, so rows keep
@@ -299,7 +305,7 @@ def transition_log_weights(costs: np.ndarray, temperature: float = 1.0, mode: Tr
             each row needs at least one finite cost.
         temperature: τ_KL > 0; 1 reproduces the paper, larger values soften the nearly hard softmax of
             tight Gaussians.
-        mode: ``"paper"`` or ``"feasibility"``.
+        mode: ``"paper"``, ``"feasibility"`` or ``"relative"``.
         prune_below: threshold τ_prune in [0, 1]; 0 disables pruning.
     Returns:
         ``(n_final, n_initial)`` log weights, −inf where the weight is 0.
@@ -326,9 +332,11 @@ def transition_log_weights(costs: np.ndarray, temperature: float = 1.0, mode: Tr
             log_weights = np.where(keep, log_weights, -np.inf)
             log_weights = log_weights - _logsumexp(log_weights, axis=1)[:, None]
         return log_weights
-    if mode == "feasibility":
+    if mode in ("feasibility", "relative"):
         log_weights = -np.maximum(costs, 0.0) / temperature
+        if mode == "relative" and np.any(np.isfinite(costs)):
+            log_weights = log_weights - log_weights[np.isfinite(costs)].max()
         if prune_below > 0:
             log_weights = np.where(log_weights >= np.log(prune_below), log_weights, -np.inf)
         return log_weights
-    raise InvalidInput(f"transition_log_weights: mode must be 'paper' or 'feasibility', got {mode!r}")
+    raise InvalidInput(f"transition_log_weights: mode must be 'paper', 'feasibility' or 'relative', got {mode!r}")

@@ -1,0 +1,29 @@
+"""transition_weighting="relative": the plans of "feasibility", without underflow to an infeasible task."""
+
+import numpy as np
+
+import skillseq as ss
+from skillseq.stats.kl import transition_log_weights
+from tests import pick_place as pp
+
+
+def test_relative_weights_are_feasibility_weights_shifted_to_the_best_pair():
+    costs = np.array([[900.0, 1200.0], [1000.0, np.inf]])
+    feasibility = transition_log_weights(costs, mode="feasibility")
+    relative = transition_log_weights(costs, mode="relative")
+    np.testing.assert_allclose(relative[np.isfinite(costs)], feasibility[np.isfinite(costs)] + 900.0)
+    assert relative.max() == 0.0 and relative[1, 1] == -np.inf
+    assert np.all(np.exp(feasibility) == 0.0)            # these costs underflow as plain feasibility weights
+    pruned = transition_log_weights(costs, mode="relative", prune_below=np.exp(-150.0))
+    assert np.isfinite(pruned).sum() == 2                 # the two pairs within 150 nats of the best
+
+
+def test_relative_plans_as_feasibility_does():
+    grasp, place = pp.grasp_skill(), pp.place_skill(top_only=True)
+    feasibility = ss.Task.compose([grasp, place], transition_weighting="feasibility")
+    relative = ss.Task.compose([grasp, place], transition_weighting="relative")
+    assert relative.options.transition_weighting == "relative"
+    for seed in (3, 4):
+        state = pp.random_situation(np.random.default_rng(seed))
+        goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["top"])
+        np.testing.assert_array_equal(relative.plan(state, goal).path, feasibility.plan(state, goal).path)
