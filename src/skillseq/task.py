@@ -126,8 +126,8 @@ class Task:
             transition_weighting: ``"paper"`` (softmax over the next skill's initial components),
                 ``"feasibility"`` (unnormalized ``exp(−c/τ)``: a junction whose end state matches no
                 precondition of the next skill loses probability; math.md §10) or ``"relative"``
-                (``exp(−(c − min c)/τ)``: the plans of "feasibility", without underflow when all costs of a
-                junction are large).
+                (those weights divided by their largest row sum: the plans of "feasibility", without
+                underflow when all costs of a junction are large).
             prune_below: eq. (4) weights below this become 0 (0 = no pruning).
             anchors: ``{entity: frame}`` overriding the anchor frames of eq. (5).
         Returns:

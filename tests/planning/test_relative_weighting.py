@@ -7,7 +7,7 @@ from skillseq.stats.kl import transition_log_weights
 from tests import pick_place as pp
 
 
-def test_relative_weights_are_feasibility_weights_shifted_to_the_best_pair():
+def test_relative_weights_are_feasibility_weights_scaled_to_a_largest_row_sum_of_one():
     costs = np.array([[900.0, 1200.0], [1000.0, np.inf]])
     feasibility = transition_log_weights(costs, mode="feasibility")
     relative = transition_log_weights(costs, mode="relative")
@@ -16,6 +16,9 @@ def test_relative_weights_are_feasibility_weights_shifted_to_the_best_pair():
     assert np.all(np.exp(feasibility) == 0.0)            # these costs underflow as plain feasibility weights
     pruned = transition_log_weights(costs, mode="relative", prune_below=np.exp(-150.0))
     assert np.isfinite(pruned).sum() == 2                 # the two pairs within 150 nats of the best
+    # two equally good initial components: the row still sums to 1, not 2
+    tied = transition_log_weights(np.array([[900.0, 900.0], [950.0, 2000.0]]), mode="relative")
+    np.testing.assert_allclose(np.exp(tied).sum(axis=1), [1.0, np.exp(-50.0) / 2])   # one constant factor
 
 
 def test_relative_plans_as_feasibility_does():

@@ -59,8 +59,8 @@ class CascadeOptions:
         transition_weighting: ``"paper"`` — softmax over Θ₂'s initial components, so every final component
             passes its whole exit mass on; ``"feasibility"`` — ``exp(−c/τ)`` unnormalized, so a junction
             whose final state matches no precondition loses probability (math.md §10); ``"relative"`` —
-            ``exp(−(c − min c)/τ)``, the same plans as "feasibility" without underflowing to an infeasible
-            task when every cost of a junction is large (:func:`skillseq.stats.kl.transition_log_weights`).
+            those weights divided by their largest row sum: the same plans as "feasibility" without
+            underflowing to an infeasible task when every cost of a junction is large (:func:`skillseq.stats.kl.transition_log_weights`).
         prune_below: eq. (4) weights below this threshold become 0 (paper §VI-C); 0 disables pruning.
         anchors: optional ``{entity: frame}`` overriding the anchor frame p̂ of eq. (5) for an entity.
     """

@@ -288,10 +288,11 @@ def transition_log_weights(costs: np.ndarray, temperature: float = 1.0, mode: Tr
     * ``mode="feasibility"``: ``ã = exp(−max(c, 0)/τ)`` without normalization, so every entry is ≤ 1 and a
       final component whose end matches no precondition passes on little mass. Costs are clipped at 0
       because a variational GMM divergence can be slightly negative, and only c ≥ 0 guarantees ã ≤ 1.
-    * ``mode="relative"``: feasibility relative to the junction's best pair, ``ã = exp(−(c − min c)/τ)``
-      (min over all finite entries). Every path through the composed model crosses each junction once, so
-      this scales all of them by the same factor and s* is that of "feasibility" (restrict_final=True);
-      but the best pair keeps weight 1, where "feasibility" underflows to a zero transition (an
+    * ``mode="relative"``: the feasibility weights divided by the largest row sum,
+      ``ã = exp(−c/τ) / max_f Σ_i exp(−c(f, i)/τ)`` (in log space). Every path through the composed model
+      crosses each junction once, so this scales all of them by the same factor and s* is that of
+      "feasibility" (restrict_final=True); but the best-matching final component keeps its whole exit
+      mass and every row still sums to ≤ 1, where "feasibility" underflows to zero transitions (an
       infeasible task) once every cost of the junction exceeds ~745 nats (float64), which happens with
       few or very consistent demonstrations.
 
@@ -335,7 +336,7 @@ def transition_log_weights(costs: np.ndarray, temperature: float = 1.0, mode: Tr
     if mode in ("feasibility", "relative"):
         log_weights = -np.maximum(costs, 0.0) / temperature
         if mode == "relative" and np.any(np.isfinite(costs)):
-            log_weights = log_weights - log_weights[np.isfinite(costs)].max()
+            log_weights = log_weights - _logsumexp(log_weights, axis=1).max()
         if prune_below > 0:
             log_weights = np.where(log_weights >= np.log(prune_below), log_weights, -np.inf)
         return log_weights
