@@ -28,9 +28,12 @@ Decisions (docs/experiment.md has the measurements behind them):
   robot above the assembled cap; insert: above the station; drop: above the container, with the hand
   orientation of the drop instance the inspected cap calls for). The station and container are fixed in
   the world, so the g-frame entry is the robot's desired final state.
-* **insert uses the frames {peg, r, g}**, not the paper's {p, r}: no frame of {p, r} is attached to the
+* **insert uses the frames {r, g}**, not the paper's {p, r}: no frame of {p, r} is attached to the
   station, so the hole is predicted from the noisy peg observation (1 cm, and 3° over a 25 cm lever arm);
-  with g the hole phase is pinned in the world (single-skill reproduction with noise: 1/6 → 6/6).
+  with g the hole phase is pinned in the world (single-skill reproduction with noise: 1/6 → 6/6). The
+  peg is held in the hand, so its frame only repeats the robot's start pose r with perception noise
+  added: after a learned pick, {p, r, g} still let that noise pull the peg 5–6 mm off the hole (3/6),
+  {r, g} did not (6/8; both failures were pegs held 10 mm off the pads' centre).
 * **Multi-branch skills** are initialized with ``feature_scaling="block"``
   (:func:`skillseq.models.initialization.sample_features`).
 * **Composition** uses ``transition_weighting="relative"``: the "feasibility" weighting of math.md §10
@@ -100,9 +103,9 @@ SKILLS: tuple[SkillSpec, ...] = (
     SkillSpec("attach", 7, 6, 1, ("cap", "g"), ("cap", "g"), (12, 4)),
     SkillSpec("drop", 31, 18, 3, ("cap", "r", "g"), ("cap", "r", "g"), (120, 18), 132, (0.9, 0.2)),
     SkillSpec("pick", 6, 5, 1, ("peg", "r"), ("peg", "r"), (9, 3), 135, (0.5, 0.3)),
-    SkillSpec("insert", 5, 4, 1, ("peg", "r", "g"), ("peg", "r"), (10, 5), 116, (0.2, 0.2)),
+    SkillSpec("insert", 5, 4, 1, ("r", "g"), ("peg", "r"), (10, 5), 116, (0.2, 0.2)),
 )
-"""Table I (with Table II's figures). insert adds g to the paper's frames (module docstring)."""
+"""Table I (with Table II's figures). insert uses {r, g} instead of the paper's {p, r} (module docstring)."""
 
 QUICK_DEMONSTRATIONS = {"grasp": 8, "re_orient": 4, "translate": 2, "attach": 2, "drop": 6, "pick": 2, "insert": 2}
 """Demonstrations per skill of a ``quick`` run (two per instance): a smoke test of the pipeline, not the paper."""
@@ -308,9 +311,9 @@ def reproduction_timings(record: SkillRecord) -> dict:
             "instances": len(rows)}
 
 
-def _single_skill_job(job: tuple[str, str, str, int, str]) -> dict:
+def _single_skill_job(job: tuple[str, str, str, int, str, dict]) -> dict:
     """Reproduce one skill instance in the cell from a fresh precondition state (worker)."""
-    skill_path, name, instance, seed, final_label_json = job
+    skill_path, name, instance, seed, final_label_json, noise = job
     from skillseq.sim.demonstrator import ScriptedDemonstrator
     from skillseq.sim.environment import SimEnvironment
     from skillseq.sim.predicates import skill_succeeded
@@ -322,7 +325,7 @@ def _single_skill_job(job: tuple[str, str, str, int, str]) -> dict:
     if not ready:
         return {"skill": name, "instance": instance, "seed": seed, "success": False, "reason": ready.reason}
     start_objects = {o: demonstrator.cell.object_pose(o) for o in ("cap", "peg")}
-    env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=seed)
+    env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=seed, **noise)
     state = env.observe()
     means, _ = skill.global_gaussians(state)
     result = execute(Task.compose([skill]), env, goal=means[final])
@@ -400,7 +403,7 @@ def _trial_job(job: dict) -> TrialRecord:
     initial = sample_initial_state(rng, cap_state=sim_skills.cap_state_of_instance(first_grasp),
                                    defective=sequence.startswith("a2"))
     recorder = None
-    env = SimEnvironment(seed=seed, initial=initial)
+    env = SimEnvironment(seed=seed, initial=initial, **job["noise"])
     if job.get("video"):
         from skillseq.sim.render import VideoRecorder
 
@@ -471,7 +474,8 @@ def _category(reason: str) -> str:
 
 def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: bool = False,
                    cache_dir: str | Path | None = None, workers: int = 2, progress: bool = True,
-                   log: Callable[[str], None] | None = None) -> ExperimentResult:
+                   log: Callable[[str], None] | None = None, position_noise: float | None = None,
+                   orientation_noise: float | None = None) -> ExperimentResult:
     """Run the main job into ``out_dir`` (see the module docstring) and return what it measured.
 
     Args:
@@ -485,6 +489,8 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
         workers: processes for demonstration generation, cell trials and videos.
         progress: show tqdm progress bars.
         log: called with one line per finished step (default: nothing).
+        position_noise, orientation_noise: RMS perception errors (m, rad) of the cell during single-skill
+            runs and trials (default: :mod:`skillseq.sim.perception`'s 1 cm and 3°); for sensitivity studies.
     """
     out = Path(out_dir)
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
@@ -529,6 +535,7 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
             task = Task.compose([records[name].skill for name in spec.skills], **COMPOSE_OPTIONS)
             seconds = time.perf_counter() - start
             path = task.save(out / "tasks" / f"{'-'.join(spec.skills)}.task")
+            Task.load(path)                        # the workers load it: refuse a bad file here, once
             first, last = records[spec.skills[0]], records[spec.skills[-1]]
             example = next(d for d in first.demonstrations if d.label == spec.example[0]).state_at(0)
             start = time.perf_counter()
@@ -543,13 +550,15 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
                         for name, record in tqdm(records.items(), desc="reproduction timings", unit="skill",
                                                  disable=not progress)}
         demo_seeds = _demonstration_seeds(seed, counts)
+        noise = {key: value for key, value in (("position_noise", position_noise),
+                                               ("orientation_noise", orientation_noise)) if value is not None}
         single = []
         if not quick:
             single_jobs = []
             for salt, (name, record) in enumerate(records.items(), start=100):
                 seeds = iter(trial_seeds(seed, len(record.final_of_label), demo_seeds, salt))
                 finals = json.dumps(record.final_of_label)
-                single_jobs += [(str(out / "skills" / f"{name}.skill"), name, label, next(seeds), finals)
+                single_jobs += [(str(out / "skills" / f"{name}.skill"), name, label, next(seeds), finals, noise)
                                 for label in record.final_of_label]
             single = list(tqdm(pool.map(_single_skill_job, single_jobs), total=len(single_jobs),
                                desc="single skills in the cell", unit="run", disable=not progress))
@@ -567,7 +576,8 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
                 if index == 0 and sequence in ("a1", "a2"):
                     video = str(out / "videos" / f"{'task1' if sequence == 'a1' else 'task2'}_{sequence}.mp4")
                 trial_jobs.append({"sequence": sequence, "seed": trial_seed, "tasks": task_paths, "goals": goals,
-                                   "labels": labels, "keep_trajectory": index == 0, "video": video})
+                                   "labels": labels, "keep_trajectory": index == 0, "video": video,
+                                   "noise": noise})
         trial_records = list(tqdm(pool.map(_trial_job, trial_jobs), total=len(trial_jobs), desc="execution trials",
                                   unit="trial", disable=not progress))
         timings["trials"] = time.perf_counter() - tic
@@ -575,6 +585,7 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
     # 6. report
     tic = time.perf_counter()
     tables = _tables(records, composed, reproduction, single, trial_records, quick)
+    tables["perception_noise"] = noise or "default (1 cm, 3° RMS)"
     markdown = render_markdown(tables)
     files = _write_report(out, tables, markdown, records, trial_records, progress)
     timings["report"] = time.perf_counter() - tic
