@@ -13,14 +13,19 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e ".[dev,sim,plot]"
 	touch $(STAMP)
 
+# The library's matrices are small (7x7 to 15x22); on 2 shared cores a multi-threaded BLAS spends more
+# time synchronizing than computing (bench/learning.py: 3.8 s single-threaded vs 9.9 s), and the demo
+# runs its simulations in worker processes. So the demo, the tests and the benchmarks use one BLAS thread each.
+BLAS1 := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+
 demo: $(STAMP)
-	$(PY) -m skillseq demo
+	$(BLAS1) $(PY) -m skillseq demo
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(BLAS1) $(PY) -m pytest -q
 
 bench: $(STAMP)
-	for b in bench/*.py; do $(PY) $$b || exit 1; done
+	for b in bench/learning.py bench/planning.py bench/sequencing.py bench/sim.py; do $(BLAS1) $(PY) $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info

@@ -37,28 +37,30 @@ CASES = (
 )
 
 
-def time_learning(name, n_demos, n_samples, instances, frames, n_components) -> tuple[float, ss.Skill]:
+def time_learning(name, n_demos, n_samples, instances, frames, n_components) -> tuple[float, float, ss.Skill]:
+    """Median wall time and CPU time of this process (less sensitive to other jobs on the cores), in s."""
     demos = synthetic.approach_demonstrations(n_demos, instances, seed=0, n_samples=n_samples)
-    times = []
+    wall, cpu = [], []
     for _ in range(N_RUNS):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             skill = ss.Skill.learn(name, demos, frames, n_components, seed=0, branches=len(instances))
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), skill
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return statistics.median(wall), statistics.median(cpu), skill
 
 
 def main() -> None:
     print("| skill | demos | samples | frames | K requested | K learned | branches | EM iterations | "
-          "learning time [s] | paper [s] |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "learning time, wall [s] | CPU [s] | paper [s] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, n_demos, n_samples, instances, frames, n_components, paper in CASES:
-        seconds, skill = time_learning(name, n_demos, n_samples, instances, frames, n_components)
+        seconds, cpu, skill = time_learning(name, n_demos, n_samples, instances, frames, n_components)
         total = sum(len(s) for s in skill.training.sequences)
         print(f"| {name} | {n_demos} | {total} | {{{', '.join(frames)}}} | {n_components} | "
               f"{skill.model.n_components} | {len(instances)} | {len(skill.training.log_likelihoods)} | "
-              f"{seconds:.2f} | {paper:.0f} |")
+              f"{seconds:.2f} | {cpu:.2f} | {paper:.0f} |")
 
 
 if __name__ == "__main__":

@@ -86,11 +86,27 @@ def log_density_table(x: np.ndarray, means: np.ndarray, covariances: np.ndarray)
     means = np.asarray(means, dtype=float)
     factors = cholesky(covariances)                                     # (K, d, d)
     d = factors.shape[-1]
-    errors = manifold.log(means[:, None, :], x[None, :, :])             # (K, N, d)
+    errors = _all_pairs_log(means, x)                                   # (K, N, d)
     whitened = errors @ np.swapaxes(np.linalg.inv(factors), -1, -2)      # (L⁻¹ e)ᵀ: K small inverses beat N solves
     mahalanobis = np.sum(whitened**2, axis=-1)                          # (K, N)
     log_dets = 2.0 * np.sum(np.log(np.diagonal(factors, axis1=-2, axis2=-1)), axis=-1)
     return (-0.5 * (d * _LOG_2PI + log_dets[:, None] + mahalanobis)).T
+
+
+def _all_pairs_log(means: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``Log_{μ_k}(x_n)`` for all pairs, ``(K, n)``, ``(N, n)`` → ``(K, N, d)``, as :func:`manifold.log`.
+
+    The relative quaternions ``μ_k* ⊗ x_n`` of all pairs are one matrix product ``QL(μ_k*) x_n`` instead of
+    an elementwise Hamilton product over K·N pairs (the hot spot of every E-step and every plan).
+    """
+    n_components, n_points = len(means), len(x)
+    left = quaternion.left_matrix(quaternion.conjugate(means[:, ORIENTATION])).reshape(4 * n_components, 4)
+    relative = (x[:, ORIENTATION] @ left.T).reshape(n_points, n_components, 4)       # contiguous (N, K, 4)
+    errors = np.empty((n_components, n_points, means.shape[-1] - 1))
+    errors[..., POSITION] = x[None, :, POSITION] - means[:, None, POSITION]
+    errors[..., 3:6] = np.swapaxes(manifold.quat_log(relative), 0, 1)
+    errors[..., 6:] = x[None, :, 7:] - means[:, None, 7:]
+    return errors
 
 
 def karcher_mean(points: np.ndarray, weights: np.ndarray | None = None, initial: np.ndarray | None = None,
