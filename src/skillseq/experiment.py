@@ -16,7 +16,7 @@ Steps, each with a progress bar:
    the cell from a fresh precondition state, judged by the skill's success predicate.
 5. **Execution trials** (Alg. 2) of the four sequences a1, a1', a2, a2' from seeded random initial states
    never used for demonstrations, with perception noise on; the sequence is chosen from the inspected cap
-   state; success is the task predicate, and the first skill whose predicate fails is the failure cause.
+   state; success is the task predicate, and the first skill whose predicate failed is the failure cause.
    Trials run in ``workers`` processes.
 6. **Report** folder: tables (markdown and JSON), a Fig.-3-style figure per skill, planned versus executed
    trajectory of one run per sequence, a video of one Task-1 and one Task-2 execution.
@@ -339,16 +339,14 @@ def _single_skill_job(job: tuple[str, str, str, int, str, dict]) -> dict:
 # 5. execution trials
 
 
-class SkillFailed(Exception):
-    """Raised by :class:`JudgedEnvironment` when a skill's success predicate fails (ends the trial early)."""
-
-
 class JudgedEnvironment:
     """An :class:`skillseq.execution.Environment` around a :class:`~skillseq.sim.environment.SimEnvironment`
     that holds every skill's last sample for :data:`SETTLE` s and then judges the skill by its success
     predicate (:func:`skillseq.sim.predicates.skill_succeeded`) for the instance the sequence calls for.
 
-    ``verdicts`` collects one dict per tracked skill; a failed predicate raises :class:`SkillFailed`.
+    ``verdicts`` collects one dict per tracked skill. A failed predicate does not stop the task: the
+    predicates are stricter than what the next skill needs (a peg lifted 3.7 cm instead of 4 is still
+    inserted), so the task predicate decides success and the first failed skill names the cause.
     """
 
     def __init__(self, env, instances: Sequence[tuple[str, str]]):
@@ -375,8 +373,6 @@ class JudgedEnvironment:
         self.executed.append(result.poses)
         self.verdicts.append({"skill": name, "instance": instance, "success": bool(verdict), "reason": verdict.reason,
                               "max_position_error": float(result.info["max_error"])})
-        if not verdict:
-            raise SkillFailed(f"{name}: {verdict.reason}")
         return result
 
 
@@ -430,8 +426,6 @@ def _trial_job(job: dict) -> TrialRecord:
             offset += len(task.skills)
         verdict = env.success("task1" if sequence.startswith("a1") else "task2")
         success, reason = bool(verdict), verdict.reason
-    except SkillFailed as failure:
-        success, reason = False, str(failure)
     except Exception as exc:                      # a planner or controller error ends the trial, counted as such
         success, reason = False, f"{type(exc).__name__}: {exc}"
         cause = f"error ({type(exc).__name__})"
@@ -445,6 +439,7 @@ def _trial_job(job: dict) -> TrialRecord:
         else:
             wrong = failed.get("branch") not in (None, "?", failed["instance"])
             cause = f"{failed['skill']}: " + (f"planned the {failed['branch']} branch" if wrong else _category(failed["reason"]))
+            reason = f"{failed['skill']}: {failed['reason']}; task: {reason}"
     trajectory = None
     if job.get("keep_trajectory") and judged.references:
         bounds, start = [], 0
@@ -685,7 +680,10 @@ def render_markdown(tables: dict) -> str:
         lines.append(f"| {r['sequence']} | {r['K']} / {p['K']} | {r['E']} / {p['E']} | {r['K_i']} / {p['K_i']} "
                      f"| {r['K_f']} / {p['K_f']} | {r['T']} / {p['T']} | {_f(r['t_compose'], 3)} / {p['compose']} "
                      f"| {_f(r['t_plan'], 3)} / {p['plan']} | {_f(r['t_plan_trials'], 3)} |")
-    lines += ["", "## Task execution in the cell (Alg. 2, perception noise on)", "",
+    noise = tables.get("perception_noise", "default (1 cm, 3° RMS)")
+    if isinstance(noise, dict):
+        noise = ", ".join(f"{key.split('_')[0]} {value:g}" for key, value in noise.items()) + " (m, rad RMS)"
+    lines += ["", f"## Task execution in the cell (Alg. 2, perception noise: {noise})", "",
               "| sequence | composed as | successes | failure causes | wall [s] | simulated [s] |",
               "|---|---|---|---|---|---|"]
     for r in tables["success"]:
