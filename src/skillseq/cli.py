@@ -54,8 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--trials", type=int, default=10, help="execution trials per task sequence (default 10)")
     demo.add_argument("--quick", action="store_true", help="a smoke run: two demonstrations per skill instance, "
                       "one trial per sequence, no single-skill trials in the cell (about two minutes)")
-    demo.add_argument("--out", type=Path, default=Path("skillseq-report"),
-                      help="report folder (default ./skillseq-report)")
+    demo.add_argument("--out", type=Path, default=Path("report"), help="report folder (default ./report)")
     demo.add_argument("--cache", type=Path, default=None, help="demonstration cache (default $SKILLSEQ_CACHE or "
                       "~/.cache/skillseq/demonstrations)")
     demo.add_argument("--workers", type=int, default=2, help="processes for the simulator (default 2)")
