@@ -57,6 +57,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
@@ -68,6 +69,9 @@ from skillseq.planning import lqt
 from skillseq.skill import Skill
 from skillseq.state import GLOBAL_FRAME, State
 from skillseq.task import Task
+
+if TYPE_CHECKING:
+    from skillseq.sim.environment import SimEnvironment
 
 # ------------------------------------------------------------------------------------------------
 # configuration: the paper's Tables I–III as data
@@ -131,7 +135,8 @@ class TaskSpec:
 
 TASKS: tuple[TaskSpec, ...] = (
     TaskSpec(("pick", "insert"), dict(K=11, E=10, K_i=1, K_f=1, T=216, compose=11, plan=0.1), ("peg", "peg")),
-    TaskSpec(("grasp", "drop"), dict(K=100, E=92, K_i=4, K_f=12, T=214, compose=21, plan=1), ("flat_left", "flat_left")),
+    TaskSpec(("grasp", "drop"), dict(K=100, E=92, K_i=4, K_f=12, T=214, compose=21, plan=1),
+             ("flat_left", "flat_left")),
     TaskSpec(("grasp", "translate", "grasp", "drop"), dict(K=460, E=440, K_i=4, K_f=76, T=435, compose=57, plan=19),
              ("top", "side")),
     TaskSpec(("grasp", "attach"), dict(K=52, E=48, K_i=4, K_f=4, T=239, compose=10, plan=0.4), ("top", "top")),
@@ -164,7 +169,8 @@ VIDEO = dict(fps=8, width=320, height=240, shadows=False)
 
 def default_cache_dir() -> Path:
     """``$SKILLSEQ_CACHE`` or ``$XDG_CACHE_HOME/skillseq`` (``~/.cache/skillseq``), then ``demonstrations/``."""
-    root = os.environ.get("SKILLSEQ_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "skillseq"
+    root = os.environ.get("SKILLSEQ_CACHE") or (Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+                                                / "skillseq")
     return Path(root) / "demonstrations"
 
 
@@ -349,7 +355,7 @@ class JudgedEnvironment:
     inserted), so the task predicate decides success and the first failed skill names the cause.
     """
 
-    def __init__(self, env, instances: Sequence[tuple[str, str]]):
+    def __init__(self, env: SimEnvironment, instances: Sequence[tuple[str, str]]):
         self.env = env
         self.instances = list(instances)
         self.verdicts: list[dict] = []
@@ -357,9 +363,11 @@ class JudgedEnvironment:
         self.executed: list[np.ndarray] = []
 
     def observe(self) -> State:
+        """The cell's observation (exact robot, noisy objects)."""
         return self.env.observe()
 
     def track(self, reference: Reference) -> TrackResult:
+        """Track ``reference`` in the cell, hold its last sample, judge the skill, return the cell's result."""
         from skillseq.sim.predicates import skill_succeeded
 
         position = len(self.verdicts)
@@ -406,9 +414,14 @@ def _trial_job(job: dict) -> TrialRecord:
         recorder = VideoRecorder(env.cell, **VIDEO)
         env.hook = recorder.callback
     # the robot starts from a random pose above the work area (as the demonstrations of the first skill)
-    ScriptedDemonstrator(env.cell, env.controller).move_to(random_start_pose(rng, sim_skills.TASK_SEQUENCES[planned][0][0]))
+    first_skill = sim_skills.TASK_SEQUENCES[planned][0][0]
+    ScriptedDemonstrator(env.cell, env.controller).move_to(random_start_pose(rng, first_skill))
     inspection = env.inspect()
+    if inspection.cap_state is None:
+        raise RuntimeError(f"seed {seed}: the inspection does not recognize the sampled cap's state")
     chosen = sequence_for(inspection.cap_state, inspection.defective)   # the task logic picks the sequence
+    if chosen not in variants:
+        raise RuntimeError(f"seed {seed}: the inspection calls for {chosen}, not one of {variants}")
     instances = sim_skills.TASK_SEQUENCES[chosen]
     judged = JudgedEnvironment(env, instances)
     start_wall, start_sim = time.perf_counter(), env.cell.time
@@ -438,7 +451,8 @@ def _trial_job(job: dict) -> TrialRecord:
             cause = "task predicate: " + _category(reason)
         else:
             wrong = failed.get("branch") not in (None, "?", failed["instance"])
-            cause = f"{failed['skill']}: " + (f"planned the {failed['branch']} branch" if wrong else _category(failed["reason"]))
+            what = f"planned the {failed['branch']} branch" if wrong else _category(failed["reason"])
+            cause = f"{failed['skill']}: {what}"
             reason = f"{failed['skill']}: {failed['reason']}; task: {reason}"
     trajectory = None
     if job.get("keep_trajectory") and judged.references:
@@ -563,7 +577,8 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
         tic = time.perf_counter()
         goals = {name: {label: record.goal(label).tolist() for label in record.final_of_label}
                  for name, record in records.items()}
-        labels = {name: {str(k): label for label, k in record.final_of_label.items()} for name, record in records.items()}
+        labels = {name: {str(k): label for label, k in record.final_of_label.items()}
+                  for name, record in records.items()}
         trial_jobs = []
         for salt, sequence in enumerate(SEQUENCES):
             for index, trial_seed in enumerate(trial_seeds(seed, trials, demo_seeds, salt)):
@@ -659,13 +674,14 @@ def render_markdown(tables: dict) -> str:
         if r["TP"] != r["TP_paper"]:
             tp += " / {" + ", ".join(r["TP_paper"]) + "}"
         demos = "cached" if r["cached"] else _f(r["t_demonstrations"], 0)
-        lines.append(f"| {r['skill']} | {r['M']} / {r['M_paper']} | {r['K']} / {r['K_paper']} | {r['B']} / {r['B_paper']} "
-                     f"| {tp} | {_f(r['t_theta'])} / {r['t_theta_paper']} | {_f(r['t_gamma'], 3)} / {r['t_gamma_paper']} "
-                     f"| {demos} |")
+        lines.append(f"| {r['skill']} | {r['M']} / {r['M_paper']} | {r['K']} / {r['K_paper']} "
+                     f"| {r['B']} / {r['B_paper']} | {tp} | {_f(r['t_theta'])} / {r['t_theta_paper']} "
+                     f"| {_f(r['t_gamma'], 3)} / {r['t_gamma_paper']} | {demos} |")
     lines += ["", "## Table II — single-skill reproduction (this run / paper)", "",
               "| skill | T | t(s*) [s] | t(u*) [s] | branch right |", "|---|---|---|---|---|"]
     for r in tables["table2"]:
-        lines.append(f"| {r['skill']} | {r['T']} / {r['T_paper'] or '–'} | {_f(r['s_star'], 3)} / {_f(r['s_star_paper'], 1)} "
+        lines.append(f"| {r['skill']} | {r['T']} / {r['T_paper'] or '–'} "
+                     f"| {_f(r['s_star'], 3)} / {_f(r['s_star_paper'], 1)} "
                      f"| {_f(r['u_star'], 3)} / {_f(r['u_star_paper'], 1)} | {r['branch_right']}/{r['instances']} |")
     if tables["single_skill"]:
         lines += ["", "Single-skill reproduction in the cell (one fresh precondition state per instance, perception "
@@ -716,7 +732,8 @@ def _write_report(out: Path, tables: dict, markdown: str, records: dict[str, Ski
         path = out / "figures" / f"tracking_{trial.sequence.replace(chr(39), 'p')}.png"
         plot.plot_tracking(np.array(trial.trajectory["planned"]), np.array(trial.trajectory["executed"]), dt=0.02,
                            path=path, segments=[tuple(s) for s in trial.trajectory["segments"]],
-                           title=f"{trial.sequence} (seed {trial.seed}): {'success' if trial.success else trial.reason}")
+                           title=f"{trial.sequence} (seed {trial.seed}): "
+                                 f"{'success' if trial.success else trial.reason}")
         files.append(path)
     files += [Path(t.video) for t in trials if t.video]
     return files
