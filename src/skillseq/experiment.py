@@ -37,7 +37,7 @@ Decisions (docs/experiment.md has the measurements behind them):
 * **Multi-branch skills** are initialized with ``feature_scaling="block"``
   (:func:`skillseq.models.initialization.sample_features`).
 * **Composition** uses ``transition_weighting="relative"``: the "feasibility" weighting of math.md §10
-  shifted so that each junction's best pair has weight 1 (same plans, no underflow). With the paper's
+  divided by the junction's largest row sum (same plans, no underflow, rows stay sub-stochastic). With the paper's
   softmax a junction into a skill with a single initial component (translate, attach, insert) cannot
   tell the previous skill's branches apart (a2 chose a side grasp before translate); plain
   "feasibility" made the quick run's a2 infeasible (all translate→grasp costs ≥ 1744 nats).
