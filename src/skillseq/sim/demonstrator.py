@@ -124,6 +124,15 @@ def _yaw(q: np.ndarray) -> float:
 # skill scripts: (cell, instance, rng) -> waypoints, from the true state at the skill's start
 
 
+def _approach_close_lift(cell: Cell, pre: np.ndarray, grasp: np.ndarray, lift: np.ndarray) -> list[Waypoint]:
+    """Reach ``pre`` (about 0.2 m/s, at least 1 s), approach ``grasp`` open, close there, lift to ``lift``."""
+    reach = max(1.0, np.linalg.norm(pre[:3] - cell.tcp_pose()[:3]) / 0.2)
+    return [Waypoint(pre, GRIPPER_OPEN, reach, 0.1),
+            Waypoint(grasp, GRIPPER_OPEN, 1.0, 0.15),
+            Waypoint(grasp, CLOSED, 0.5, 0.3),
+            Waypoint(lift, CLOSED, 1.0, 0.1)]
+
+
 def script_grasp(cell: Cell, instance: str, rng: np.random.Generator) -> list[Waypoint]:
     """Approach along the grasp direction from 10 cm, close, lift 8–10 cm (all in the cap frame)."""
     geometry = sk.grasp_geometry(instance, cell.layout)
@@ -140,12 +149,7 @@ def script_grasp(cell: Cell, instance: str, rng: np.random.Generator) -> list[Wa
     lift = _shift(grasp, [0.0, 0.0, rng.uniform(0.08, 0.10)])
     if instance == "side":  # back off the edge a little while lifting
         lift[:3] -= 0.02 * approach
-    start = cell.tcp_pose()
-    reach = max(1.0, np.linalg.norm(pre[:3] - start[:3]) / 0.2)
-    return [Waypoint(pre, GRIPPER_OPEN, reach, 0.1),
-            Waypoint(grasp, GRIPPER_OPEN, 1.0, 0.15),
-            Waypoint(grasp, CLOSED, 0.5, 0.3),
-            Waypoint(lift, CLOSED, 1.0, 0.1)]
+    return _approach_close_lift(cell, pre, grasp, lift)
 
 
 def script_pick(cell: Cell, instance: str, rng: np.random.Generator) -> list[Waypoint]:
@@ -158,12 +162,7 @@ def script_pick(cell: Cell, instance: str, rng: np.random.Generator) -> list[Way
     grasp = frames.compose(peg, tcp_local)
     pre = _shift(grasp, np.concatenate([rng.uniform(-0.01, 0.01, 2), [0.10 + rng.uniform(0, 0.02)]]))
     lift = _shift(grasp, [0.0, 0.0, rng.uniform(0.10, 0.12)])
-    start = cell.tcp_pose()
-    reach = max(1.0, np.linalg.norm(pre[:3] - start[:3]) / 0.2)
-    return [Waypoint(pre, GRIPPER_OPEN, reach, 0.1),
-            Waypoint(grasp, GRIPPER_OPEN, 1.0, 0.15),
-            Waypoint(grasp, CLOSED, 0.5, 0.3),
-            Waypoint(lift, CLOSED, 1.0, 0.1)]
+    return _approach_close_lift(cell, pre, grasp, lift)
 
 
 def _place(cell: Cell, name: str, target: np.ndarray, rng: np.random.Generator, approach_height: float,
