@@ -74,3 +74,21 @@ def test_trial_seeds_avoid_the_demonstration_seeds():
 def test_failure_reasons_are_grouped_without_numbers():
     assert _category("peg not in the hole (at [ 0.439 -0.424])") == _category("peg not in the hole (at [0.5 -0.3])")
     assert _category("cap 6.5 mm off the peg axis") == "cap # mm off the peg axis"
+
+
+def test_run_executes_one_more_trial_from_the_report(report, capsys, tmp_path):
+    status = cli.main(["run", str(report), "--sequence", "a2'", "--seed", "4242", "--video", str(tmp_path / "run.mp4")])
+    printed = capsys.readouterr().out
+    assert status in (0, 1)                                   # 1 = the task failed, reported as such
+    assert printed.startswith("a2' from seed 4242") and "| grasp |" in printed and "| drop |" in printed
+    assert (tmp_path / "run.mp4").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["run", "{tmp}", "--sequence", "a2"], "not a report folder of `skillseq demo`"),
+    (["run", "{report}", "--sequence", "a3"], "unknown 'a3'"),
+])
+def test_run_refuses_bad_input(report, capsys, tmp_path, arguments, message):
+    status = cli.main([a.replace("{tmp}", str(tmp_path)).replace("{report}", str(report)) for a in arguments])
+    error = capsys.readouterr().err
+    assert status == 2 and error.startswith("skillseq: error: ") and message in error

@@ -5,6 +5,7 @@
     skillseq learn DEMOS --name grasp --frames cap --components 28 -o grasp.skill
     skillseq compose pick.skill insert.skill -o task.task
     skillseq plan task.task --state state.json --goal goal.json
+    skillseq run report/ --sequence a2 --seed 7 [--video run.mp4]     one Alg. 2 run in the simulated cell
     skillseq show grasp.skill [--figure fig.png]    a summary (and figure) of a skill file
 
 State files are JSON: ``{"robot": [x, y, z, qw, qx, qy, qz, gripper], "objects": {"cap": [x, y, z, qw, qx,
@@ -94,6 +95,16 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--goal", type=Path, help="JSON file of the goal robot state (default: none)")
     plan.add_argument("--horizon", type=int, help="time steps (default: sum of the skills' mean lengths)")
     plan.set_defaults(run=_plan)
+
+    run = commands.add_parser("run", help="execute a task sequence once in the simulated cell (Alg. 2), with the "
+                              "skills and tasks of a `skillseq demo` report folder")
+    run.add_argument("report", type=Path, help="report folder written by `skillseq demo`")
+    run.add_argument("--sequence", required=True, help="a1, a1', a2 or a2'")
+    run.add_argument("--seed", type=int, default=0, help="seed of the initial state and the perception noise")
+    run.add_argument("--video", type=Path, help="write an MP4 of the run here")
+    run.add_argument("--position-noise", type=float, help="perception noise RMS in metres (default 0.01)")
+    run.add_argument("--orientation-noise", type=float, help="perception noise RMS in radians (default 3°)")
+    run.set_defaults(run=_run)
 
     show = commands.add_parser("show", help="print a summary of a skill file")
     show.add_argument("skill", type=Path, help="a .skill file")
@@ -190,6 +201,26 @@ def _read_json(path: Path):
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise InvalidInput(f"{path}: not valid JSON ({exc})") from None
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    try:
+        from skillseq.experiment import run_trial
+    except ModuleNotFoundError as exc:
+        raise InvalidInput(f"run needs the simulator: pip install 'skillseq[sim]' ({exc})") from None
+    record = run_trial(arguments.report, arguments.sequence, arguments.seed, video=arguments.video,
+                       position_noise=arguments.position_noise, orientation_noise=arguments.orientation_noise)
+    state = f"{record.cap_state} {'defective' if record.defective else 'good'} cap"
+    print(f"{record.sequence} from seed {record.seed} ({state}): {'success' if record.success else 'failure'} "
+          f"— {record.reason}")
+    print("| skill | instance | planned branch | success | reason |")
+    print("|---|---|---|---|---|")
+    for verdict in record.skills:
+        print(f"| {verdict['skill']} | {verdict['instance']} | {verdict.get('branch', '?')} | "
+              f"{'yes' if verdict['success'] else 'no'} | {verdict['reason']} |")
+    if record.video:
+        print(f"video -> {record.video}")
+    return 0 if record.success else 1
 
 
 def _show(arguments: argparse.Namespace) -> int:

@@ -63,6 +63,7 @@ import numpy as np
 from tqdm import tqdm
 
 from skillseq.demonstration import Demonstration, load_demonstrations, save_demonstrations
+from skillseq.errors import InvalidInput
 from skillseq.execution import Reference, TrackResult, execute
 from skillseq.models.conditions import learn_conditions
 from skillseq.planning import lqt
@@ -472,6 +473,35 @@ def _trial_job(job: dict) -> TrialRecord:
                        trajectory=trajectory, video=video)
 
 
+TRIAL_INPUTS = "trial_inputs.json"
+"""File of the report folder with the task files, goals and branch labels a trial needs."""
+
+
+def run_trial(report: str | Path, sequence: str, seed: int, video: str | Path | None = None,
+              position_noise: float | None = None, orientation_noise: float | None = None) -> TrialRecord:
+    """Execute ``sequence`` (a1, a1', a2 or a2') once in the cell with Alg. 2, with the skills and tasks of a
+    report folder written by :func:`run_experiment`, from the initial state drawn from ``seed``.
+
+    Raises :class:`InvalidInput` when the folder is not such a report or the sequence is unknown.
+    """
+    report = Path(report)
+    if sequence not in SEQUENCES:
+        raise InvalidInput(f"sequence: unknown '{sequence}'; known: {', '.join(SEQUENCES)}")
+    inputs_path = report / TRIAL_INPUTS
+    if not inputs_path.is_file():
+        raise InvalidInput(f"{report}: not a report folder of `skillseq demo` (no {TRIAL_INPUTS})")
+    try:
+        inputs = json.loads(inputs_path.read_text())
+        tasks = {name: str(report / path) for name, path in inputs["tasks"].items()}
+        goals, labels = inputs["goals"], inputs["labels"]
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
+        raise InvalidInput(f"{inputs_path}: corrupt ({type(exc).__name__}: {exc})") from None
+    noise = {key: value for key, value in (("position_noise", position_noise),
+                                           ("orientation_noise", orientation_noise)) if value is not None}
+    return _trial_job({"sequence": sequence, "seed": int(seed), "tasks": tasks, "goals": goals, "labels": labels,
+                       "keep_trajectory": False, "video": None if video is None else str(video), "noise": noise})
+
+
 def _category(reason: str) -> str:
     """A failure reason without its numbers, so that equal causes count together."""
     return re.sub(r"[-+]?\d+(\.\d+)?", "#", re.sub(r"\[[^\]]*\]", "[…]", reason))
@@ -579,6 +609,10 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
                  for name, record in records.items()}
         labels = {name: {str(k): label for label, k in record.final_of_label.items()}
                   for name, record in records.items()}
+        # what `skillseq run REPORT` needs to execute one more trial from these files
+        (out / TRIAL_INPUTS).write_text(json.dumps({
+            "tasks": {name: str(Path(path).relative_to(out)) for name, path in task_paths.items()},
+            "goals": goals, "labels": labels}, indent=1))
         trial_jobs = []
         for salt, sequence in enumerate(SEQUENCES):
             for index, trial_seed in enumerate(trial_seeds(seed, trials, demo_seeds, salt)):
