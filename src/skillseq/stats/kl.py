@@ -28,6 +28,7 @@ import numpy as np
 from skillseq.errors import InvalidInput, NumericalError
 from skillseq.geometry import manifold
 from skillseq.stats import gaussian
+from skillseq.stats.logspace import logsumexp
 
 __all__ = [
     "kl_gaussian",
@@ -40,17 +41,6 @@ __all__ = [
 
 # --------------------------------------------------------------------------------------------------
 # numerical helpers
-
-
-def _logsumexp(values: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Max-shifted ``log Σ exp(values)`` along ``axis``; an all-(−∞) slice gives −∞, never NaN (math.md §1)."""
-    values = np.asarray(values, dtype=float)
-    peak = np.max(values, axis=axis, keepdims=True)
-    # An all-(−∞) slice would give (−∞) − (−∞) = NaN; shift such slices by 0 instead.
-    peak = np.where(np.isfinite(peak), peak, 0.0)
-    with np.errstate(divide="ignore"):  # log(0) = −∞ is the intended result for all-(−∞) slices
-        total = np.log(np.sum(np.exp(values - peak), axis=axis))
-    return total + np.squeeze(peak, axis=axis)
 
 
 def _cholesky(cov: np.ndarray, what: str) -> np.ndarray:
@@ -234,8 +224,8 @@ def kl_gmm_variational(weights_f: np.ndarray, means_f: np.ndarray, covs_f: np.nd
     _check_same_space(means_f, covs_f, means_g, covs_g, "kl_gmm_variational")
     kl_ff = pairwise_kl(means_f, covs_f, means_f, covs_f)   # (A, A)
     kl_fg = pairwise_kl(means_f, covs_f, means_g, covs_g)   # (A, B)
-    log_self = _logsumexp(_log(pi)[None, :] - kl_ff, axis=1)
-    log_other = _logsumexp(_log(omega)[None, :] - kl_fg, axis=1)
+    log_self = logsumexp(_log(pi)[None, :] - kl_ff, axis=1)
+    log_other = logsumexp(_log(omega)[None, :] - kl_fg, axis=1)
     # Components with π_a = 0 contribute nothing; skip them to keep 0·(anything) out of the sum.
     used = pi > 0
     return float(np.sum(pi[used] * (log_self[used] - log_other[used])))
@@ -327,16 +317,16 @@ def transition_log_weights(costs: np.ndarray, temperature: float = 1.0, mode: Tr
             raise InvalidInput(f"transition_log_weights: rows {np.flatnonzero(~finite_rows).tolist()} have no "
                                f"finite cost, so the softmax of eq. (4) is undefined")
         scores = -costs / temperature
-        log_weights = scores - _logsumexp(scores, axis=1)[:, None]
+        log_weights = scores - logsumexp(scores, axis=1)[:, None]
         if prune_below > 0:
             keep = (log_weights >= np.log(prune_below)) | (log_weights == log_weights.max(axis=1, keepdims=True))
             log_weights = np.where(keep, log_weights, -np.inf)
-            log_weights = log_weights - _logsumexp(log_weights, axis=1)[:, None]
+            log_weights = log_weights - logsumexp(log_weights, axis=1)[:, None]
         return log_weights
     if mode in ("feasibility", "relative"):
         log_weights = -np.maximum(costs, 0.0) / temperature
         if mode == "relative" and np.any(np.isfinite(costs)):
-            log_weights = log_weights - _logsumexp(log_weights, axis=1).max()
+            log_weights = log_weights - logsumexp(log_weights, axis=1).max()
         if prune_below > 0:
             log_weights = np.where(log_weights >= np.log(prune_below), log_weights, -np.inf)
         return log_weights
