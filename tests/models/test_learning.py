@@ -7,7 +7,6 @@ from skillseq import synthetic
 from skillseq.errors import NotEnoughData
 from skillseq.geometry import frames, manifold
 from skillseq.models.learning import learn_tphsmm
-from skillseq.models.tphsmm import TPHSMM
 from tests.conftest import baxter_demonstrations
 
 

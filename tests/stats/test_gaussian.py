@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from skillseq.errors import NumericalError
-from skillseq.geometry import frames, manifold
+from skillseq.geometry import manifold
 from skillseq.stats import gaussian
 from skillseq.stats.product import gaussian_product
 from tests.conftest import poses, random_poses, random_robot_states, random_spd, robot_points

@@ -77,7 +77,6 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         on_iteration: called with (iteration, log-likelihood) after each E-step (progress display).
     """
     lengths = np.array([len(points) for points in local_points])
-    n_frames = len(frames)
     if lengths.sum() < n_components:
         raise NotEnoughData(f"{lengths.sum()} samples in {len(lengths)} demonstrations are fewer than "
                             f"the {n_components} components requested")
