@@ -1,7 +1,7 @@
 """Render the simulated cell to a PNG (every object visible), or a video of a scripted task.
 
-    MUJOCO_GL=egl python examples/render_cell.py [--out cell.png] [--seed 0] [--cap-state flat_left]
-    MUJOCO_GL=egl python examples/render_cell.py --video a2 --out task2.mp4 [--seed 0]
+    python examples/render_cell.py [--out cell.png] [--seed 0] [--cap-state flat_left]
+    python examples/render_cell.py --video a2 --out task2.mp4 [--seed 0]
 
 The cap's state and defect flag are sampled from the seed unless given; a red dot on the cap's top
 marks a defective cap, a green one a good cap. ``--video SEQUENCE`` runs one of the scripted skill
@@ -12,15 +12,12 @@ controller and writes an MP4 (or a GIF, by the suffix of ``--out``).
 from __future__ import annotations
 
 import argparse
-import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from skillseq.sim import scene  # noqa: E402
-from skillseq.sim.cell import Cell  # noqa: E402
-from skillseq.sim.render import save_png  # noqa: E402
+from skillseq.sim import scene
+from skillseq.sim.cell import Cell
+from skillseq.sim.render import save_png
 
 
 def main() -> None:

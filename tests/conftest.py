@@ -53,20 +53,8 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
 
 
-BAXTER_DIR = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "data" / "baxter_valve"
-
-
 def baxter_demonstrations():
-    """The eight real Baxter valve-turning demonstrations (shared/data/baxter_valve; see its README).
-
-    Frame 0 (the valve handle at the start) is called ``valve``, frame 1 (the target) ``target``; both are
-    static. dt = 0.1 is the file's nominal sampling period.
-    """
-    from skillseq.demonstration import Demonstration
-    path = BAXTER_DIR / "demos.npz"
-    if not path.exists():
-        pytest.skip(f"Baxter data not found at {path}")
-    data = np.load(path, allow_pickle=False)
-    return [Demonstration(robot=data[f"demo{i}_robot"],
-                          objects={"valve": data[f"demo{i}_frame0_pose"], "target": data[f"demo{i}_frame1_pose"]},
-                          dt=0.1, label=f"demo{i}") for i in range(8)]
+    """The eight real Baxter valve-turning demonstrations shipped in ``skillseq.datasets`` (frames
+    ``valve`` and ``target``, both static; dt = 0.1)."""
+    from skillseq.datasets import baxter_valve
+    return baxter_valve()

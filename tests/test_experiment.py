@@ -4,24 +4,38 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 
 import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 pytest.importorskip("mujoco")
 pytest.importorskip("matplotlib")
 
 from skillseq import cli  # noqa: E402
+from skillseq.sim.render import RENDERING_VARIABLES  # noqa: E402
 from skillseq.experiment import SEQUENCES, SKILLS, TASKS, _category, trial_seeds  # noqa: E402
+
+
+HEADLESS = {name: value for name, value in os.environ.items() if name not in RENDERING_VARIABLES}
+"""The environment of a user on a headless machine who has set nothing for rendering."""
+
+
+def skillseq_headless(*arguments: str, cwd=None) -> subprocess.CompletedProcess:
+    """``python -m skillseq ARGUMENTS`` in a child process with :data:`HEADLESS` as its environment."""
+    return subprocess.run([sys.executable, "-m", "skillseq", *arguments], env=HEADLESS, cwd=cwd,
+                          capture_output=True, text=True, timeout=900)
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    """One quick run into a fresh folder with its own demonstration cache (about 1–2 minutes)."""
+    """One quick run, as a user starts it on a headless machine, into a fresh folder with its own
+    demonstration cache (about 1–2 minutes); it renders the two execution videos."""
     root = tmp_path_factory.mktemp("experiment")
     out = root / "report"
-    status = cli.main(["demo", "--quick", "--out", str(out), "--cache", str(root / "cache"), "--seed", "0"])
-    assert status == 0
+    done = skillseq_headless("demo", "--quick", "--out", str(out), "--cache", str(root / "cache"), "--seed", "0")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "Traceback" not in done.stderr
     return out
 
 
@@ -76,10 +90,11 @@ def test_failure_reasons_are_grouped_without_numbers():
     assert _category("cap 6.5 mm off the peg axis") == "cap # mm off the peg axis"
 
 
-def test_run_executes_one_more_trial_from_the_report(report, capsys, tmp_path):
-    status = cli.main(["run", str(report), "--sequence", "a2'", "--seed", "4242", "--video", str(tmp_path / "run.mp4")])
-    printed = capsys.readouterr().out
-    assert status in (0, 1)                                   # 1 = the task failed, reported as such
+def test_run_executes_one_more_trial_from_the_report(report, tmp_path):
+    done = skillseq_headless("run", str(report), "--sequence", "a2'", "--seed", "4242", "--video",
+                             str(tmp_path / "run.mp4"))
+    printed = done.stdout
+    assert done.returncode in (0, 1), done.stderr[-2000:]    # 1 = the task failed, reported as such
     assert printed.startswith("a2' from seed 4242") and "| grasp |" in printed and "| drop |" in printed
     assert (tmp_path / "run.mp4").stat().st_size > 1000
 

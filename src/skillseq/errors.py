@@ -41,3 +41,11 @@ class InfeasibleHorizon(SkillseqError, ValueError):
 
 class NumericalError(SkillseqError, ArithmeticError):
     """A covariance stayed singular after regularization, or an iteration diverged."""
+
+
+class SimError(SkillseqError, RuntimeError):
+    """The simulated cell cannot do what was asked (a missing extra, an unknown object, no rendering)."""
+
+
+class RenderingUnavailable(SimError):
+    """No offscreen OpenGL context could be created for rendering (EGL, OSMesa or a display)."""

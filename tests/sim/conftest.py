@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 pytest.importorskip("mujoco")
 
 HERE = Path(__file__).parent
