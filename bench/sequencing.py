@@ -29,7 +29,7 @@ from skillseq.geometry import manifold, quaternion
 from skillseq.models.conditions import ConditionModels, Gaussian, condition_frames, effect_entities, effect_frames
 from skillseq.models.tphsmm import TPHSMM, Provenance
 from skillseq.planning import hsmm_viterbi
-from skillseq.skill import observation_log_emission
+from skillseq.planning.plan import observation_log_emission
 
 N_RUNS = 7
 

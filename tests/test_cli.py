@@ -9,6 +9,7 @@ import skillseq as ss
 from skillseq import synthetic
 from skillseq.cli import main
 from skillseq.geometry import frames
+from skillseq.models.learning import LearningWarning
 
 
 @pytest.fixture(scope="module")
@@ -63,3 +64,32 @@ def test_bad_input_gives_one_line_and_status_2(files, capsys, arguments, message
 def test_no_command_prints_help(capsys):
     assert main([]) == 2
     assert "commands" in capsys.readouterr().out
+
+
+def test_every_option_of_the_library_reaches_it(files, capsys):
+    """learn, compose and plan pass their options on: the files equal those the library writes with them."""
+    demos = ss.load_demonstrations(files / "grasp.demos")
+    learning = ss.LearningOptions(max_iterations=7, tol=1e-4, regularization=[2e-6] * 3 + [3e-5] * 3 + [2e-6],
+                                  min_duration_std=1.5, feature_scaling="block")
+    with pytest.warns(LearningWarning, match="EM stopped after 7 iterations"):
+        status = main(["learn", str(files / "grasp.demos"), "--name", "grasp", "--frames", "cap", "--components", "6",
+                       "--branches", "2", "--max-iterations", "7", "--tol", "1e-4", "--regularization", "2e-6", "2e-6",
+                       "2e-6", "3e-5", "3e-5", "3e-5", "2e-6", "--min-duration-std", "1.5", "--feature-scaling",
+                       "block", "-o", str(files / "tuned.skill")])
+        expected = ss.Skill.learn("grasp", demos, ["cap"], 6, branches=2, options=learning)
+    assert status == 0
+    tuned = ss.Skill.load(files / "tuned.skill")
+    np.testing.assert_array_equal(tuned.model.factor_means, expected.model.factor_means)
+    np.testing.assert_array_equal(tuned.model.duration_std, expected.model.duration_std)
+    assert main(["compose", str(files / "tuned.skill"), str(files / "tuned.skill"), "--weighting", "relative",
+                 "--temperature", "3", "--divergence", "matched", "--prune-below", "1e-3", "--anchor", "cap=cap",
+                 "-o", str(files / "tuned.task")]) == 0
+    task = ss.Task.load(files / "tuned.task")
+    assert task.options == ss.CascadeOptions(temperature=3.0, divergence="matched", transition_weighting="relative",
+                                             prune_below=1e-3, anchors={"cap": "cap"})
+    capsys.readouterr()
+    assert main(["plan", str(files / "tuned.task"), "--state", str(files / "state.json"), "--horizon", "40",
+                 "--unrestricted-end"]) == 0
+    assert "planned 40 steps" in capsys.readouterr().out
+    assert main(["compose", str(files / "tuned.skill"), "--anchor", "cap", "-o", str(files / "x.task")]) == 2
+    assert "--anchor: expected ENTITY=FRAME" in capsys.readouterr().err

@@ -100,7 +100,7 @@ def test_execution_is_deterministic_and_passes_lqt_options(task):
     second = ss.execute(task, KinematicEnvironment(state), goal)
     for a, b in zip(first.steps, second.steps):
         np.testing.assert_array_equal(a.reference.poses, b.reference.poses)
-    stiff = ss.execute(task, KinematicEnvironment(state), goal, control_weight=1e-2)
+    stiff = ss.execute(task, KinematicEnvironment(state), goal, tracking=ss.TrackingOptions(control_weight=1e-2))
     assert not np.array_equal(stiff.steps[0].reference.poses, first.steps[0].reference.poses)
 
 

@@ -69,7 +69,7 @@ def test_place_components_are_where_place_itself_puts_them(task, place):
 
 @pytest.mark.parametrize("weighting", ["paper", "feasibility"])
 def test_the_goal_selects_the_grasp_that_makes_it_reachable(grasp, place, weighting):
-    task = ss.Task.compose([grasp, place], transition_weighting=weighting)
+    task = ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting=weighting))
     rng = np.random.default_rng(11)
     for label in ("top", "side", "side", "top"):
         state = pp.random_situation(rng)
@@ -84,7 +84,7 @@ def test_which_weighting_picks_the_right_grasp_when_place_was_taught_after_top_g
     place = pp.place_skill(top_only=True)
     correct = {}
     for weighting in ("paper", "feasibility"):
-        task = ss.Task.compose([grasp, place], transition_weighting=weighting)
+        task = ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting=weighting))
         rng = np.random.default_rng(5)
         plans = []
         for _ in range(10):
@@ -143,7 +143,7 @@ def test_task_file_round_trip(task, tmp_path):
 
 
 def test_pruned_junctions_round_trip(grasp, place, tmp_path):
-    pruned = ss.Task.compose([grasp, place], temperature=100.0, prune_below=0.3)
+    pruned = ss.Task.compose([grasp, place], ss.CascadeOptions(temperature=100.0, prune_below=0.3))
     weights = pruned.junctions[0].log_weights
     assert np.isneginf(weights).any()
     loaded = ss.Task.load(pruned.save(tmp_path / "pruned.task"))
@@ -189,7 +189,7 @@ def test_composition_errors_name_the_problem(grasp, place):
     with pytest.raises(InvalidInput, match="skill 1 \\('slow'\\) has dt = 0.01"):
         ss.Task.compose([grasp, slow])
     with pytest.raises(InvalidInput, match="transition_weighting"):
-        ss.Task.compose([grasp, place], transition_weighting="softmax")
+        ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting="softmax"))
 
 
 def test_planning_errors_explain_themselves(task, grasp, place):
@@ -199,6 +199,6 @@ def test_planning_errors_explain_themselves(task, grasp, place):
     with pytest.raises(InfeasibleHorizon, match=r"T=3\).*sum of the skills' mean lengths"):
         task.plan(state, horizon=3)
     # feasibility weights of tens of nats, pruned at 1e-3: no end of a grasp matches place well enough
-    strict = ss.Task.compose([grasp, place], transition_weighting="feasibility", prune_below=1e-3)
+    strict = ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting="feasibility", prune_below=1e-3))
     with pytest.raises(InfeasibleHorizon, match="no transition from skill 'grasp' into skill 'place' survives eq. \\(4\\)"):
         strict.plan(state)

@@ -8,7 +8,7 @@ sees only the first and last observation, and a Riemannian linear quadratic trac
     demos = ss.load_demonstrations("demos/grasp.demos")
     grasp = ss.Skill.learn("grasp", demos, frames=["cap"], n_components=28, seed=0, branches=4)
     rep = grasp.reproduce(ss.State(robot, {"cap": cap_pose}), goal=goal_state)
-    task = ss.Task.compose([grasp, attach])            # Alg. 1: one composed TP-HSMM
+    task = ss.Task.compose([grasp, attach])            # Alg. 1: one composed TP-HSMM (ss.CascadeOptions)
     plan = task.plan(state, goal=goal_state)           # s*, one segment per skill
     result = ss.execute(task, env, goal=goal_state)    # Alg. 2 on any ss.Environment
 """
@@ -16,13 +16,17 @@ sees only the first and last observation, and a Riemannian linear quadratic trac
 from skillseq import errors, geometry, planning, stats
 from skillseq.demonstration import Demonstration, load_demonstrations, save_demonstrations
 from skillseq.execution import Environment, ExecutionResult, Reference, SkillExecution, TrackResult, execute
+from skillseq.models.learning import LearningOptions
 from skillseq.models.tphsmm import TPHSMM
+from skillseq.planning.cascade import CascadeOptions
+from skillseq.planning.lqt import TrackingOptions
 from skillseq.skill import Reproduction, Skill
 from skillseq.state import GLOBAL_FRAME, ROBOT_FRAME, State
 from skillseq.task import Plan, SkillSegment, Task
 
 __version__ = "0.1.0"
 
-__all__ = ["Demonstration", "Environment", "ExecutionResult", "GLOBAL_FRAME", "Plan", "ROBOT_FRAME", "Reference",
-           "Reproduction", "Skill", "SkillExecution", "SkillSegment", "State", "TPHSMM", "Task", "TrackResult", "errors",
-           "execute", "geometry", "load_demonstrations", "planning", "save_demonstrations", "stats"]
+__all__ = ["CascadeOptions", "Demonstration", "Environment", "ExecutionResult", "GLOBAL_FRAME", "LearningOptions", "Plan",
+           "ROBOT_FRAME", "Reference", "Reproduction", "Skill", "SkillExecution", "SkillSegment", "State", "TPHSMM", "Task",
+           "TrackResult", "TrackingOptions", "errors", "execute", "geometry", "load_demonstrations", "planning",
+           "save_demonstrations", "stats"]

@@ -27,6 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from skillseq.errors import InvalidInput, SkillseqError
+from skillseq.models.initialization import FEATURE_SCALINGS
+from skillseq.models.learning import LearningOptions
+from skillseq.planning.cascade import DIVERGENCES, TRANSITION_WEIGHTINGS, CascadeOptions
 
 EXIT_BAD_INPUT = 2
 
@@ -68,6 +71,18 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--components", type=int, required=True, help="number of components K")
     learn.add_argument("--branches", type=int, default=1, help="number of skill instances B (default 1)")
     learn.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    defaults = LearningOptions()
+    learn.add_argument("--max-iterations", type=int, default=defaults.max_iterations,
+                       help=f"EM iterations at most (default {defaults.max_iterations})")
+    learn.add_argument("--tol", type=float, default=defaults.tol,
+                       help=f"EM stops when the relative log-likelihood gain is below this (default {defaults.tol:g})")
+    learn.add_argument("--regularization", type=float, nargs=7, metavar="VAR", default=None,
+                       help="variance floor per tangent coordinate: x y z (m²), 3 orientation (S³-rad²), gripper "
+                       f"(m²) (default {' '.join(f'{v:g}' for v in defaults.regularization)})")
+    learn.add_argument("--min-duration-std", type=float, default=defaults.min_duration_std,
+                       help=f"σ_min of the durations in steps (default {defaults.min_duration_std:g})")
+    learn.add_argument("--feature-scaling", choices=FEATURE_SCALINGS, default=defaults.feature_scaling,
+                       help=f"scaling of the k-means++ features of a multi-branch skill (default {defaults.feature_scaling})")
     learn.add_argument("-o", "--output", type=Path, required=True, help="skill file to write")
     learn.set_defaults(run=_learn)
 
@@ -83,9 +98,16 @@ def _parser() -> argparse.ArgumentParser:
 
     compose = commands.add_parser("compose", help="cascade skills into one task model (the paper's Alg. 1)")
     compose.add_argument("skills", type=Path, nargs="+", help=".skill files in task order")
-    compose.add_argument("--weighting", choices=("paper", "feasibility"), default="paper",
-                         help="transition weighting between skills (eq. 4; default paper)")
-    compose.add_argument("--temperature", type=float, default=1.0, help="τ of eq. (4) (default 1)")
+    compose.add_argument("--weighting", choices=TRANSITION_WEIGHTINGS, default=CascadeOptions.transition_weighting,
+                         help=f"transition weighting between skills (eq. 4; default {CascadeOptions.transition_weighting})")
+    compose.add_argument("--temperature", type=float, default=CascadeOptions.temperature,
+                         help=f"τ of eq. (4) (default {CascadeOptions.temperature:g})")
+    compose.add_argument("--divergence", choices=DIVERGENCES, default=CascadeOptions.divergence,
+                         help=f"KL between condition GMMs (default {CascadeOptions.divergence})")
+    compose.add_argument("--prune-below", type=float, default=CascadeOptions.prune_below,
+                         help="eq. (4) weights below this become 0 (default 0: no pruning)")
+    compose.add_argument("--anchor", action="append", default=[], metavar="ENTITY=FRAME",
+                         help="anchor frame of eq. (5) for an entity (repeatable)")
     compose.add_argument("-o", "--output", type=Path, required=True, help="task file to write")
     compose.set_defaults(run=_compose)
 
@@ -94,6 +116,8 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--state", type=Path, required=True, help="JSON file of the initial system state")
     plan.add_argument("--goal", type=Path, help="JSON file of the goal robot state (default: none)")
     plan.add_argument("--horizon", type=int, help="time steps (default: sum of the skills' mean lengths)")
+    plan.add_argument("--unrestricted-end", action="store_true",
+                      help="let s* end in any component, not only a final one of the last skill")
     plan.set_defaults(run=_plan)
 
     run = commands.add_parser("run", help="execute a task sequence once in the simulated cell (Alg. 2), with the "
@@ -120,8 +144,11 @@ def _learn(arguments: argparse.Namespace) -> int:
     from skillseq.skill import Skill
     demos = load_demonstrations(arguments.demos)
     start = time.perf_counter()
+    regularization = LearningOptions().regularization if arguments.regularization is None else arguments.regularization
+    options = LearningOptions(max_iterations=arguments.max_iterations, tol=arguments.tol, regularization=regularization,
+                              min_duration_std=arguments.min_duration_std, feature_scaling=arguments.feature_scaling)
     skill = Skill.learn(arguments.name, demos, arguments.frames, arguments.components, seed=arguments.seed,
-                        branches=arguments.branches)
+                        branches=arguments.branches, options=options)
     skill.save(arguments.output)
     print(f"learned '{skill.name}' from {len(demos)} demonstrations in {time.perf_counter() - start:.2f} s: "
           f"{_summary(skill)} -> {arguments.output}")
@@ -148,7 +175,16 @@ def _compose(arguments: argparse.Namespace) -> int:
     from skillseq.task import Task
     skills = [Skill.load(path) for path in arguments.skills]
     start = time.perf_counter()
-    task = Task.compose(skills, transition_weighting=arguments.weighting, temperature=arguments.temperature)
+    anchors = {}
+    for anchor in arguments.anchor:
+        entity, separator, frame = anchor.partition("=")
+        if not separator or not entity or not frame:
+            raise InvalidInput(f"--anchor: expected ENTITY=FRAME, got {anchor!r}")
+        anchors[entity] = frame
+    options = CascadeOptions(temperature=arguments.temperature, divergence=arguments.divergence,
+                             transition_weighting=arguments.weighting, prune_below=arguments.prune_below,
+                             anchors=anchors)
+    task = Task.compose(skills, options)
     task.save(arguments.output)
     model = task.model
     print(f"composed {' · '.join(skill.name for skill in skills)} in {time.perf_counter() - start:.3f} s: "
@@ -164,7 +200,7 @@ def _plan(arguments: argparse.Namespace) -> int:
     state = read_state(arguments.state)
     goal = read_goal(arguments.goal) if arguments.goal is not None else None
     start = time.perf_counter()
-    plan = task.plan(state, goal=goal, horizon=arguments.horizon)
+    plan = task.plan(state, goal=goal, horizon=arguments.horizon, restrict_final=not arguments.unrestricted_end)
     elapsed = time.perf_counter() - start
     print(f"planned {plan.horizon} steps in {elapsed:.3f} s, log-likelihood {plan.log_likelihood:.2f}")
     print("| skill | steps | components (own indices) |")

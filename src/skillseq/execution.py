@@ -34,6 +34,7 @@ from skillseq import validation
 from skillseq.errors import InfeasibleHorizon, InvalidInput
 from skillseq.geometry import manifold
 from skillseq.planning import lqt
+from skillseq.planning.lqt import TrackingOptions
 from skillseq.skill import Skill
 from skillseq.state import State
 from skillseq.task import Plan, SkillSegment, Task
@@ -145,7 +146,7 @@ class ExecutionResult:
 
 def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, horizon: int | None = None,
             reobserve: bool = True, replan_threshold: float | None = None, restrict_final: bool = True,
-            **lqt_options) -> ExecutionResult:
+            tracking: TrackingOptions = TrackingOptions()) -> ExecutionResult:
     """Run Alg. 2: plan once over the composed model, then per skill re-observe, re-evaluate, track (math.md §14).
 
     Args:
@@ -160,8 +161,8 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
             further than this from the plan's prediction, compose and plan the remaining skills again from
             the observation (same goal; horizon = the remaining planned steps). None (default): never.
         restrict_final: passed to the planner (end in a final component).
-        lqt_options: passed to :func:`skillseq.planning.lqt.track` (``control_weight``,
-            ``terminal_velocity_weight``, ...); ``dt`` is the skill's.
+        tracking: the LQT's weights and limits (:class:`skillseq.planning.lqt.TrackingOptions`); ``dt`` is
+            the skill's.
     Returns:
         :class:`ExecutionResult`.
     Raises:
@@ -211,9 +212,9 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         step_timings["gaussians"] = time.perf_counter() - tic
 
         tic = time.perf_counter()
-        tracking = lqt.track(means, covariances, start, **{**lqt_options, "dt": skill.dt})
+        solution = lqt.track(means, covariances, start, dt=skill.dt, options=tracking)
         step_timings["lqt"] = time.perf_counter() - tic
-        reference = Reference(poses=tracking.poses, velocities=tracking.velocities, dt=skill.dt, skill=skill.name,
+        reference = Reference(poses=solution.poses, velocities=solution.velocities, dt=skill.dt, skill=skill.name,
                               position=position)
         tic = time.perf_counter()
         result = env.track(reference)
@@ -225,7 +226,7 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         believed = reference.poses[-1]
         steps.append(SkillExecution(
             position=position, skill=skill.name, state=state, segment=segment, means=means, covariances=covariances,
-            deviation=deviation, replanned=replanned, reference=reference, tracking=tracking, result=result,
+            deviation=deviation, replanned=replanned, reference=reference, tracking=solution, result=result,
             position_error=np.linalg.norm(reached[:, :3] - reference.poses[:, :3], axis=1),
             orientation_error=manifold.orientation_angle(reached[:, :7], reference.poses[:, :7]),
             timings=step_timings))

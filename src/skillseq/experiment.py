@@ -66,7 +66,9 @@ from skillseq.demonstration import Demonstration, load_demonstrations, save_demo
 from skillseq.errors import InvalidInput
 from skillseq.execution import Reference, TrackResult, execute
 from skillseq.models.conditions import learn_conditions
+from skillseq.models.learning import LearningOptions
 from skillseq.planning import lqt
+from skillseq.planning.cascade import CascadeOptions
 from skillseq.skill import Skill
 from skillseq.state import GLOBAL_FRAME, State
 from skillseq.task import Task
@@ -115,7 +117,7 @@ SKILLS: tuple[SkillSpec, ...] = (
 QUICK_DEMONSTRATIONS = {"grasp": 8, "re_orient": 4, "translate": 2, "attach": 2, "drop": 6, "pick": 2, "insert": 2}
 """Demonstrations per skill of a ``quick`` run (two per instance): a smoke test of the pipeline, not the paper."""
 
-LEARNING_OPTIONS = {"feature_scaling": "block"}
+LEARNING_OPTIONS = LearningOptions(feature_scaling="block")
 """Passed to :meth:`Skill.learn` (module docstring)."""
 
 
@@ -146,7 +148,7 @@ TASKS: tuple[TaskSpec, ...] = (
 )
 """Table III."""
 
-COMPOSE_OPTIONS = {"transition_weighting": "relative"}
+COMPOSE_OPTIONS = CascadeOptions(transition_weighting="relative")
 """Passed to :meth:`Task.compose` (module docstring)."""
 
 SEQUENCES: dict[str, tuple[str, ...]] = {
@@ -278,7 +280,7 @@ def learn(spec: SkillSpec, demos: Sequence[Demonstration], seed: int) -> tuple[S
     does both in one call); t(Θ) is the rest."""
     start = time.perf_counter()
     skill = Skill.learn(spec.name, demos, spec.frames, spec.components, seed=seed, branches=spec.branches,
-                        **LEARNING_OPTIONS)
+                        options=LEARNING_OPTIONS)
     total = time.perf_counter() - start
     sequences = skill.training.sequences
     start = time.perf_counter()
@@ -571,7 +573,7 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
         composed, task_paths = {}, {}
         for spec in tqdm(TASKS, desc="composition", unit="task", disable=not progress):
             start = time.perf_counter()
-            task = Task.compose([records[name].skill for name in spec.skills], **COMPOSE_OPTIONS)
+            task = Task.compose([records[name].skill for name in spec.skills], COMPOSE_OPTIONS)
             seconds = time.perf_counter() - start
             path = task.save(out / "tasks" / f"{'-'.join(spec.skills)}.task")
             Task.load(path)                        # the workers load it: refuse a bad file here, once

@@ -17,17 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
-from skillseq import archive, validation
+from skillseq import archive
 from skillseq.demonstration import Demonstration
 from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile, UnknownFrame
 from skillseq.geometry import frames as frame_ops
 from skillseq.models.conditions import ConditionModels, conditions_from_record, conditions_to_record, learn_conditions
-from skillseq.models.learning import LearningResult, learn_tphsmm
+from skillseq.models.learning import LearningOptions, LearningResult, learn_tphsmm
 from skillseq.models.tphsmm import TPHSMM, model_from_record, model_to_record
 from skillseq.planning import lqt
-from skillseq.planning.viterbi import Segment, hsmm_viterbi
+from skillseq.planning.lqt import TrackingOptions
+from skillseq.planning.plan import ComponentPlan, decode_components, plan_components
+from skillseq.planning.viterbi import Segment
 from skillseq.state import RESERVED_FRAMES, State
-from skillseq.stats import gaussian
 
 FILE_KIND = "skill"
 FILE_VERSION = 1
@@ -76,8 +77,8 @@ class Skill:
 
     @classmethod
     def learn(cls, name: str, demonstrations: Sequence[Demonstration], frames: Sequence[str], n_components: int,
-              seed: int = 0, branches: int = 1, on_iteration: Callable[[int, float], None] | None = None,
-              **options) -> Skill:
+              seed: int = 0, branches: int = 1, options: LearningOptions = LearningOptions(),
+              on_iteration: Callable[[int, float], None] | None = None) -> Skill:
         """Learn the TP-HSMM of a skill from demonstrations (math.md §6), then its condition models Γ from the
         demonstrations' first and last states and decoded component sequences (§7).
 
@@ -89,9 +90,8 @@ class Skill:
             n_components: K.
             seed: seeds every random choice (same seed, same model).
             branches: number of skill instances B (1: k-bins initialization, > 1: k-means++).
+            options: EM's limits, variance floors and initialization (:class:`LearningOptions`).
             on_iteration: progress callback ``(iteration, log_likelihood)``.
-            options: passed to :func:`skillseq.models.learning.learn_tphsmm` (``max_iterations``, ``tol``,
-                ``regularization``, ``min_duration_std``).
         """
         frames = _checked_frames(frames, demonstrations, n_components, branches)
         dt = demonstrations[0].dt
@@ -101,7 +101,7 @@ class Skill:
                                            f"(dt = {dt}); resample them to one rate")
         local_points = [local_trajectories(demo, frames) for demo in demonstrations]
         training = learn_tphsmm(local_points, frames, n_components, seed=seed, branches=branches, skill_name=name,
-                                on_iteration=on_iteration, **options)
+                                options=options, on_iteration=on_iteration)
         info = {"n_demonstrations": len(demonstrations), "n_components_requested": int(n_components),
                 "branches": int(branches), "seed": int(seed),
                 "labels": sorted({demo.label for demo in demonstrations if demo.label is not None})}
@@ -118,36 +118,34 @@ class Skill:
     def decode(self, demonstration: Demonstration) -> np.ndarray:
         """Most likely component sequence ``(T,)`` of a demonstration (fully observed HSMM Viterbi, eq. (3)
         with every observation), with the frames taken at its first sample."""
-        means, covariances = self.global_gaussians(demonstration.state_at(0))
-        log_emission = gaussian.log_density_table(demonstration.robot, means, covariances)
-        log_init, log_trans, log_exit = self.model.log_parameters()
-        horizon = demonstration.n_samples
-        return hsmm_viterbi(log_emission, log_init, log_trans, log_exit, self.model.duration_log_pmf(horizon),
-                            restrict_final=False).path
+        state = demonstration.state_at(0)
+        return decode_components(self.model, state.frame_poses(self.frames), demonstration.robot).path
 
-    def reproduce(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
-                  restrict_final: bool = True, **lqt_options) -> Reproduction:
-        """Reproduce the skill from ``state`` to ``goal`` (paper §V-A, math.md §13).
+    def plan(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
+             restrict_final: bool = True) -> ComponentPlan:
+        """s* from ``state`` to ``goal`` (paper §V-A.1; :func:`skillseq.planning.plan.plan_components`).
 
         Args:
             state: the observed system state (robot and the objects of :attr:`frames`).
             goal: desired final robot state ``(8,)``; None plans with the first observation only and ends
                 in the most likely final component.
             horizon: number of steps T (default: the mean demonstration length T̄).
-            restrict_final: end s* in a final component (math.md §9).
-            lqt_options: passed to :func:`skillseq.planning.lqt.track` (``control_weight``, ...).
+            restrict_final: end s* in a final component.
         """
-        horizon = self.model.mean_length if horizon is None else int(horizon)
-        means, covariances = self.global_gaussians(state)
-        log_emission = observation_log_emission(means, covariances, state.robot, goal, horizon)
-        log_init, log_trans, log_exit = self.model.log_parameters()
-        plan = hsmm_viterbi(log_emission, log_init, log_trans, log_exit, self.model.duration_log_pmf(horizon),
-                            restrict_final=restrict_final)
-        lqt_options.setdefault("dt", self.dt)
-        tracking = lqt.track(means[plan.path], covariances[plan.path], state.robot, **lqt_options)
-        return Reproduction(components=plan.path, segments=plan.segments, poses=tracking.poses,
-                            velocities=tracking.velocities, means=means[plan.path],
-                            covariances=covariances[plan.path], log_likelihood=plan.score, tracking=tracking)
+        return plan_components(self.model, state.frame_poses(self.frames), state.robot, goal, horizon, restrict_final)
+
+    def reproduce(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
+                  restrict_final: bool = True, tracking: TrackingOptions = TrackingOptions()) -> Reproduction:
+        """Reproduce the skill from ``state`` to ``goal`` (paper §V-A): :meth:`plan`, then the Riemannian
+        LQT through the planned Gaussians from the observed robot state (:func:`skillseq.planning.lqt.track`).
+
+        Args: as :meth:`plan`, and ``tracking``: the LQT's weights and limits (``dt`` is the skill's).
+        """
+        plan = self.plan(state, goal, horizon, restrict_final)
+        result = lqt.track(plan.means, plan.covariances, state.robot, dt=self.dt, options=tracking)
+        return Reproduction(components=plan.path, segments=plan.segments, poses=result.poses,
+                            velocities=result.velocities, means=plan.means, covariances=plan.covariances,
+                            log_likelihood=plan.log_likelihood, tracking=result)
 
     def save(self, path: str | Path) -> Path:
         """Write the skill file (skillseq archive of kind ``"skill"``; atomic, no pickle)."""
@@ -181,20 +179,6 @@ class Skill:
 def local_trajectories(demo: Demonstration, frames: Sequence[str]) -> np.ndarray:
     """The demonstration seen from each frame at its start: ``f_{X_p}⁻¹(ξ_t)``, shape ``(T, P, 8)`` (math.md §6.2)."""
     return np.stack([frame_ops.to_local(demo.frame_pose(name, 0), demo.robot) for name in frames], axis=1)
-
-
-def observation_log_emission(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
-                             goal: np.ndarray | None, horizon: int) -> np.ndarray:
-    """Emission table of eq. (3) with missing observations: ``(T, K)``, zero except the first row
-    (``log N(ξ_1 | μ̂_k, Σ̂_k)``) and, with a goal, the last row (``log N(ξ_T | μ̂_k, Σ̂_k)``)."""
-    if horizon < 1:
-        raise InvalidInput(f"horizon: must be at least 1 step, got {horizon}")
-    table = np.zeros((horizon, len(means)))
-    table[0] += gaussian.log_density_table(np.asarray(start)[None], means, covariances)[0]
-    if goal is not None:
-        goal = validation.robot_states(goal, "goal", ndim=1)
-        table[-1] += gaussian.log_density_table(goal[None], means, covariances)[0]
-    return table
 
 
 def _checked_frames(frames: Sequence[str], demonstrations: Sequence[Demonstration], n_components: int,

@@ -30,8 +30,9 @@ from skillseq.errors import InfeasibleHorizon, InvalidInput, InvalidModelFile
 from skillseq.models.conditions import ConditionModels, conditions_from_record, conditions_to_record
 from skillseq.models.tphsmm import TPHSMM, Provenance, model_from_record, model_to_record
 from skillseq.planning.cascade import CascadeOptions, Junction, cascade
-from skillseq.planning.viterbi import Segment, hsmm_viterbi
-from skillseq.skill import Skill, observation_log_emission
+from skillseq.planning.plan import plan_components
+from skillseq.planning.viterbi import Segment
+from skillseq.skill import Skill
 from skillseq.state import State
 
 FILE_KIND = "task"
@@ -113,32 +114,25 @@ class Task:
     options: CascadeOptions
 
     @classmethod
-    def compose(cls, skills: Sequence[Skill], *, temperature: float = 1.0, divergence: str = "variational",
-                transition_weighting: str = "paper", prune_below: float = 0.0,
-                anchors: Mapping[str, str] | None = None) -> Task:
-        """Cascade the skills' models left to right (Alg. 1, math.md §11): ``Θ̂ ← a_1; Θ̂ ← cascade(Θ̂, a_n)``.
+    def compose(cls, skills: Sequence[Skill], options: CascadeOptions = CascadeOptions()) -> Task:
+        """Cascade the skills' models left to right (Alg. 1): ``Θ̂ ← a_1; Θ̂ ← cascade(Θ̂, a_n)``.
 
         Args:
             skills: at least one :class:`Skill` with condition models (as learned by :meth:`Skill.learn`), all
                 with the same ``dt``. A skill may appear several times.
-            temperature: τ_KL of eq. (4) (1 = the paper).
-            divergence: ``"variational"`` (Hershey–Olsen, default) or ``"matched"`` KL between condition GMMs.
-            transition_weighting: ``"paper"`` (softmax over the next skill's initial components),
-                ``"feasibility"`` (unnormalized ``exp(−c/τ)``: a junction whose end state matches no
-                precondition of the next skill loses probability; math.md §10) or ``"relative"``
-                (those weights divided by their largest row sum: the plans of "feasibility", without
-                underflow when all costs of a junction are large).
-            prune_below: eq. (4) weights below this become 0 (0 = no pruning).
-            anchors: ``{entity: frame}`` overriding the anchor frames of eq. (5).
+            options: how consecutive skills are joined (:class:`skillseq.planning.cascade.CascadeOptions`:
+                the temperature and transition weighting of eq. (4), the KL between condition GMMs, pruning
+                and anchor frames of eq. (5)).
         Returns:
             The task; ``task.model`` has ``K_1 + n_F,1·K_2 + …`` components and is an ordinary TPHSMM.
         Raises:
-            InvalidInput: no skills, a skill without condition models, different ``dt``.
+            InvalidInput: no skills, a skill without condition models, different ``dt``, options that are
+                not a CascadeOptions.
             UnknownFrame: a frame of a later skill cannot be expressed in the task's initial frames.
         """
-        options = CascadeOptions(temperature=temperature, divergence=divergence,
-                                 transition_weighting=transition_weighting, prune_below=prune_below,
-                                 anchors=anchors or {})
+        if not isinstance(options, CascadeOptions):
+            raise InvalidInput(f"Task.compose: options must be a skillseq.planning.cascade.CascadeOptions, got "
+                               f"{type(options).__name__}")
         skills = tuple(skills)
         _check_skills(skills)
         first = skills[0]
@@ -166,10 +160,7 @@ class Task:
         """The task made of skills ``position..N−1`` with the same options (for replanning mid-task)."""
         if not 0 <= position < len(self.skills):
             raise InvalidInput(f"position: must be in 0..{len(self.skills) - 1}, got {position}")
-        options = self.options
-        return Task.compose(self.skills[position:], temperature=options.temperature, divergence=options.divergence,
-                            transition_weighting=options.transition_weighting, prune_below=options.prune_below,
-                            anchors=options.anchors)
+        return Task.compose(self.skills[position:], self.options)
 
     def plan(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
              restrict_final: bool = True) -> Plan:
@@ -187,17 +178,14 @@ class Task:
             InfeasibleHorizon: no path of T steps reaches a final component; the message says whether
                 eq. (4) left no way into a later skill or the horizon does not fit the durations.
         """
-        horizon = self.model.mean_length if horizon is None else int(horizon)
-        means, covariances = self.model.global_gaussians(state.frame_poses(self.model.frames))
-        log_emission = observation_log_emission(means, covariances, state.robot, goal, horizon)
-        log_init, log_trans, log_exit = self.model.log_parameters()
+        horizon = self.model.mean_length if horizon is None else horizon
         try:
-            result = hsmm_viterbi(log_emission, log_init, log_trans, log_exit, self.model.duration_log_pmf(horizon),
-                                  restrict_final=restrict_final)
+            result = plan_components(self.model, state.frame_poses(self.model.frames), state.robot, goal, horizon,
+                                     restrict_final)
         except InfeasibleHorizon as exc:
             raise InfeasibleHorizon(self._infeasibility(horizon, str(exc))) from None
         return Plan(path=result.path, segments=self._split(result.path), component_segments=result.segments,
-                    log_likelihood=result.score, means=means[result.path], covariances=covariances[result.path],
+                    log_likelihood=result.log_likelihood, means=result.means, covariances=result.covariances,
                     state=state, goal=None if goal is None else np.array(goal, dtype=float))
 
     def _split(self, path: np.ndarray) -> tuple[SkillSegment, ...]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -93,16 +95,16 @@ def path_sequence(rng: np.random.Generator, n_components: int, n_steps: int):
 def test_euclidean_riccati_one_pass_equals_batch(rng, b_mode):
     means, covariances, start = euclidean_problem(rng, 30)
     velocity = np.concatenate([rng.normal(scale=0.1, size=3), np.zeros(3), [0.01]])
-    options = dict(start_velocity=velocity, control_weight=0.5, terminal_velocity_weight=10.0, b_mode=b_mode)
-    riccati = lqt.track(means, covariances, start, max_passes=1, **options)
-    batch = lqt.track_batch(means, covariances, start, **options)
+    options = lqt.TrackingOptions(control_weight=0.5, terminal_velocity_weight=10.0, b_mode=b_mode)
+    riccati = lqt.track(means, covariances, start, velocity, options=dataclasses.replace(options, max_passes=1))
+    batch = lqt.track_batch(means, covariances, start, velocity, options=options)
     np.testing.assert_allclose(riccati.controls, batch.controls, rtol=0, atol=1e-8)
     np.testing.assert_allclose(riccati.poses, batch.poses, rtol=0, atol=1e-10)
     np.testing.assert_allclose(riccati.velocities, batch.tangent_states[:, 7:], rtol=0, atol=1e-10)
     assert riccati.cost == pytest.approx(batch.cost, rel=1e-10)
     np.testing.assert_array_equal(riccati.poses[:, 3:7], np.tile([1.0, 0, 0, 0], (30, 1)))
     # The problem is linear, so iterating cannot change the solution.
-    iterated = lqt.track(means, covariances, start, **options)
+    iterated = lqt.track(means, covariances, start, velocity, options=options)
     assert iterated.converged
     np.testing.assert_allclose(iterated.controls, batch.controls, rtol=0, atol=1e-8)
 
@@ -148,7 +150,7 @@ def test_riccati_recursion_matches_dense_solution_with_transports(rng, b_mode):
     """The backward recursion solves the transported LQ problem exactly (curved nominal, coupled Σ)."""
     n_steps = 12
     means, covariances, start = three_targets(rng, n_steps)
-    problem = lqt._validated(means, covariances, start, None, DT, 0.3, 5.0, b_mode)
+    problem = lqt._validated(means, covariances, start, None, DT, lqt.TrackingOptions(0.3, 5.0, b_mode))
     # A curved nominal that does not satisfy the dynamics (non-zero gaps c_t), as in any pass.
     nominal = manifold.exp(start, np.linspace(0, 1, n_steps)[:, None] * manifold.log(start, means[-1]))
     nominal[1:, :3] += 0.01 * rng.normal(size=(n_steps - 1, 3))
@@ -167,7 +169,7 @@ def test_riccati_recursion_matches_dense_solution_with_transports(rng, b_mode):
 def test_first_pass_in_start_tangent_space_matches_batch_predictions(rng):
     """Pass 1 is plain LQT in T_{x_1}: its recursion predicts the batch optimum (curved problem)."""
     means, covariances, start = three_targets(rng, 25)
-    problem = lqt._validated(means, covariances, start, None, DT, 1.0, 0.0, "paper")
+    problem = lqt._validated(means, covariances, start, None, DT, lqt.TrackingOptions(1.0, 0.0, "paper"))
     nominal = np.tile(start, (25, 1))
     gains = lqt._backward(*lqt._local_problem(problem, nominal), 1.0)
     batch = lqt.track_batch(means, covariances, start)
@@ -203,7 +205,7 @@ def test_single_static_target_is_reached_and_quaternions_stay_unit():
 def test_iteration_converges_on_three_targets_with_large_rotations(rng, control_weight):
     means, covariances, start = three_targets(rng, 150, angles=(1.2, 2.0, 0.8))
     assert max(manifold.orientation_angle(start, m) for m in means) > 1.9
-    result = lqt.track(means, covariances, start, control_weight=control_weight, tol=1e-6)   # check 13c's criterion
+    result = lqt.track(means, covariances, start, options=lqt.TrackingOptions(control_weight=control_weight, tol=1e-6))   # check 13c's criterion
     assert result.converged
     assert result.nominal_change < 1e-6
     assert result.n_passes > 2  # the rotation really is curved: the T_{x_1} pass is not enough
@@ -217,7 +219,7 @@ def test_iteration_converges_on_three_targets_with_large_rotations(rng, control_
     assert result.cost == pytest.approx(history[-1], rel=0)
     assert history[-1] < history[0]
     # The reported cost is J of the returned reference.
-    recomputed = lqt._cost(lqt._validated(means, covariances, start, None, DT, control_weight, 0.0, "paper"),
+    recomputed = lqt._cost(lqt._validated(means, covariances, start, None, DT, lqt.TrackingOptions(control_weight, 0.0, "paper")),
                            result.poses, result.velocities, result.controls)
     assert result.cost == pytest.approx(recomputed, rel=1e-12)
 
@@ -240,7 +242,7 @@ def test_target_almost_half_a_turn_away_is_reached_without_spinning(angle):
 
 def test_damped_step_interpolates_between_previous_rollout_and_new_solution(rng):
     means, covariances, start = three_targets(rng, 60)
-    problem = lqt._validated(means, covariances, start, None, DT, 1.0, 0.0, "paper")
+    problem = lqt._validated(means, covariances, start, None, DT, lqt.TrackingOptions(1.0, 0.0, "paper"))
     first_nominal = np.tile(start, (60, 1))
     previous = lqt._rollout(problem, first_nominal, lqt._backward(*lqt._local_problem(problem, first_nominal), 1.0))
     nominal = previous[0]
@@ -257,7 +259,7 @@ def test_damped_step_interpolates_between_previous_rollout_and_new_solution(rng)
 def test_pass_limit_is_respected_and_reported():
     rng = np.random.default_rng(7)
     means, covariances, start = three_targets(rng, 60)
-    result = lqt.track(means, covariances, start, max_passes=1)
+    result = lqt.track(means, covariances, start, options=lqt.TrackingOptions(max_passes=1))
     assert result.n_passes == 1
     assert not result.converged
     assert result.cost_history.shape == (1,)
@@ -271,7 +273,7 @@ def test_pass_limit_is_respected_and_reported():
 def test_outputs_satisfy_the_manifold_dynamics(rng, b_mode):
     means, covariances, start = three_targets(rng, 80)
     velocity = np.concatenate([rng.normal(scale=0.05, size=3), rng.normal(scale=0.3, size=3), [0.0]])
-    result = lqt.track(means, covariances, start, start_velocity=velocity, b_mode=b_mode)
+    result = lqt.track(means, covariances, start, start_velocity=velocity, options=lqt.TrackingOptions(b_mode=b_mode))
     x, v, u = result.poses, result.velocities, result.controls
     b1 = 0.0 if b_mode == "paper" else 0.5 * DT**2
     assert x.shape == (80, 8) and v.shape == (80, 7) and u.shape == (79, 7)
@@ -292,7 +294,7 @@ def test_rollout_applies_the_feedback_law_with_transports(rng, b_mode):
     """The float-level rollout equals math.md §12.1's law written with the manifold functions."""
     means, covariances, start = three_targets(rng, 40)
     velocity = np.concatenate([rng.normal(scale=0.05, size=3), rng.normal(scale=0.5, size=3), [0.01]])
-    problem = lqt._validated(means, covariances, start, velocity, DT, 0.1, 0.0, b_mode)
+    problem = lqt._validated(means, covariances, start, velocity, DT, lqt.TrackingOptions(0.1, 0.0, b_mode))
     # A nominal far from the rollout, so that every transport in the law matters.
     nominal = manifold.exp(start, np.linspace(0, 1, 40)[:, None] * manifold.log(start, means[-1]))
     gains = lqt._backward(*lqt._local_problem(problem, nominal), problem.control_weight)
@@ -308,7 +310,7 @@ def test_rollout_applies_the_feedback_law_with_transports(rng, b_mode):
 def test_exact_b_mode_differs_slightly_from_the_paper_mode(rng):
     means, covariances, start = path_sequence(rng, 12, 175)
     paper = lqt.track(means, covariances, start)
-    exact = lqt.track(means, covariances, start, b_mode="exact")
+    exact = lqt.track(means, covariances, start, options=lqt.TrackingOptions(b_mode="exact"))
     assert paper.converged and exact.converged
     difference = np.abs(exact.poses[:, :3] - paper.poses[:, :3]).max()
     assert 0 < difference < 5e-3  # ½Δt² u is a 0.2 mm term per step at 1 m/s²
@@ -328,14 +330,14 @@ def test_default_reference_is_smooth_and_reaches_the_last_component(rng):
     assert np.linalg.norm(error[:3]) < 0.005   # half the 1 cm std of the last component
     assert np.linalg.norm(error[3:6]) < 0.025  # half its 0.05 S³-rad std
     # The placeholder r = 1e-3 of math.md §12 snaps to each component: much larger accelerations.
-    stiff = lqt.track(means, covariances, start, control_weight=1e-3)
+    stiff = lqt.track(means, covariances, start, options=lqt.TrackingOptions(control_weight=1e-3))
     assert np.linalg.norm(stiff.controls[:, :3], axis=1).max() > 3 * acceleration.max()
 
 
 def test_terminal_velocity_weight_brings_the_reference_to_rest(rng):
     means, covariances, start = path_sequence(rng, 12, 110)
     free = lqt.track(means, covariances, start)
-    resting = lqt.track(means, covariances, start, terminal_velocity_weight=1e4)
+    resting = lqt.track(means, covariances, start, options=lqt.TrackingOptions(terminal_velocity_weight=1e4))
     assert resting.converged
     assert np.linalg.norm(resting.velocities[-1]) < 1e-3
     assert np.linalg.norm(resting.velocities[-1]) < 0.1 * np.linalg.norm(free.velocities[-1])
@@ -375,9 +377,9 @@ def _act(frame, means, covariances, start, velocity):
             frames.to_world(frame, start), jacobian @ velocity)
 
 
-def _assert_equivariant(frame, means, covariances, start, velocity, **options):
-    base = lqt.track(means, covariances, start, start_velocity=velocity, **options)
-    moved = lqt.track(*_act(frame, means, covariances, start, velocity), **options)
+def _assert_equivariant(frame, means, covariances, start, velocity, options=lqt.TrackingOptions()):
+    base = lqt.track(means, covariances, start, start_velocity=velocity, options=options)
+    moved = lqt.track(*_act(frame, means, covariances, start, velocity), options=options)
     jacobian = frames.tangent_jacobian(frame)
     assert moved.n_passes == base.n_passes
     assert moved.cost == pytest.approx(base.cost, rel=1e-9)
@@ -406,8 +408,10 @@ _SMALL = three_targets(np.random.default_rng(11), 24, angles=(0.5, 1.5, 1.0))
 @given(frame=poses(), weight=st.sampled_from([0.01, 1.0]), b_mode=st.sampled_from(["paper", "exact"]))
 def test_property_frame_equivariance_and_unit_quaternions(frame, weight, b_mode):
     means, covariances, start = _SMALL
-    _assert_equivariant(frame, means, covariances, start, np.zeros(7), control_weight=weight, b_mode=b_mode)
-    moved = lqt.track(*_act(frame, means, covariances, start, np.zeros(7))[:3], control_weight=weight)
+    _assert_equivariant(frame, means, covariances, start, np.zeros(7),
+                        lqt.TrackingOptions(control_weight=weight, b_mode=b_mode))
+    moved = lqt.track(*_act(frame, means, covariances, start, np.zeros(7))[:3],
+                      options=lqt.TrackingOptions(control_weight=weight))
     np.testing.assert_allclose(np.linalg.norm(moved.poses[:, 3:7], axis=1), 1.0, rtol=0, atol=1e-12)
 
 
@@ -452,16 +456,25 @@ def _broken_covariance(index: int, kind: str) -> np.ndarray:
     (_with(start_velocity=np.full(7, np.nan)), r"start_velocity: non-finite"),
     (_with(dt=0.0), r"dt: expected a finite number > 0"),
     (_with(dt=float("inf")), r"dt: expected a finite number > 0"),
-    (_with(control_weight=-1.0), r"control_weight: expected a finite number > 0"),
-    (_with(terminal_velocity_weight=-1.0), r"terminal_velocity_weight: expected a finite number ≥ 0"),
-    (_with(b_mode="euler"), r"b_mode: expected one of"),
-    (_with(max_passes=0), r"max_passes: expected an integer ≥ 1"),
-    (_with(max_passes=2.5), r"max_passes: expected an integer ≥ 1"),
-    (_with(tol=0.0), r"tol: expected a finite number > 0"),
 ])
 def test_bad_inputs_raise_clear_errors(arguments, message):
     with pytest.raises(InvalidInput, match=message):
         lqt.track(**arguments)
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(control_weight=-1.0), r"control_weight: expected a finite number > 0"),
+    (dict(terminal_velocity_weight=-1.0), r"terminal_velocity_weight: expected a finite number ≥ 0"),
+    (dict(b_mode="euler"), r"b_mode: expected one of"),
+    (dict(max_passes=0), r"max_passes: expected an integer ≥ 1"),
+    (dict(max_passes=2.5), r"max_passes: expected an integer ≥ 1"),
+    (dict(tol=0.0), r"tol: expected a finite number > 0"),
+])
+def test_bad_options_raise_clear_errors(options, message):
+    with pytest.raises(InvalidInput, match=message):
+        lqt.TrackingOptions(**options)
+    with pytest.raises(InvalidInput, match="options: expected a skillseq.planning.lqt.TrackingOptions"):
+        lqt.track(**_valid(), options=options)
 
 
 def test_bad_means_are_named_with_their_index():

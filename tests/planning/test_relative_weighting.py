@@ -23,8 +23,8 @@ def test_relative_weights_are_feasibility_weights_scaled_to_a_largest_row_sum_of
 
 def test_relative_plans_as_feasibility_does():
     grasp, place = pp.grasp_skill(), pp.place_skill(top_only=True)
-    feasibility = ss.Task.compose([grasp, place], transition_weighting="feasibility")
-    relative = ss.Task.compose([grasp, place], transition_weighting="relative")
+    feasibility = ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting="feasibility"))
+    relative = ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting="relative"))
     assert relative.options.transition_weighting == "relative"
     for seed in (3, 4):
         state = pp.random_situation(np.random.default_rng(seed))

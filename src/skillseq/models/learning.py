@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from skillseq.errors import NotEnoughData
+from skillseq.errors import InvalidInput, NotEnoughData
 from skillseq.models import hmm
-from skillseq.models.initialization import kbins_labels, kmeans_labels, sample_features
+from skillseq.models.initialization import FEATURE_SCALINGS, kbins_labels, kmeans_labels, sample_features
 from skillseq.models.tphsmm import TPHSMM, Provenance
 from skillseq.stats import gaussian
 
@@ -55,11 +55,43 @@ class LearningResult:
     converged: bool
 
 
+@dataclass(frozen=True, eq=False)
+class LearningOptions:
+    """How EM is run and how the HSMM is read off it (the defaults need no tuning for the e-bike skills).
+
+    Attributes:
+        max_iterations, tol: EM stops when the gain is below ``tol·|LL|`` after ≥ 5 iterations, or after
+            ``max_iterations``.
+        regularization: per tangent coordinate variance floor ``(7,)``.
+        min_duration_std: σ_min of the durations, in steps.
+        feature_scaling: ``"column"`` or ``"block"``, how the k-means++ features of a multi-branch skill are
+            scaled (:func:`skillseq.models.initialization.sample_features`).
+    """
+
+    max_iterations: int = 100
+    tol: float = 1e-5
+    regularization: np.ndarray = field(default_factory=lambda: gaussian.TRAJECTORY_REGULARIZATION.copy())
+    min_duration_std: float = DEFAULT_MIN_DURATION_STD
+    feature_scaling: str = "column"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) \
+                or self.max_iterations < 1:
+            raise InvalidInput(f"max_iterations: expected an integer ≥ 1, got {self.max_iterations!r}")
+        if not (np.isfinite(self.tol) and self.tol >= 0):
+            raise InvalidInput(f"tol: expected a finite number ≥ 0, got {self.tol!r}")
+        regularization = np.array(self.regularization, dtype=float)
+        if regularization.shape != (7,) or not np.all(np.isfinite(regularization)) or np.any(regularization < 0):
+            raise InvalidInput(f"regularization: expected 7 finite variances ≥ 0, got {self.regularization!r}")
+        object.__setattr__(self, "regularization", regularization)
+        if not (np.isfinite(self.min_duration_std) and self.min_duration_std >= 0):
+            raise InvalidInput(f"min_duration_std: expected a finite number of steps ≥ 0, got {self.min_duration_std!r}")
+        if self.feature_scaling not in FEATURE_SCALINGS:
+            raise InvalidInput(f"feature_scaling: expected one of {list(FEATURE_SCALINGS)}, got {self.feature_scaling!r}")
+
+
 def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_components: int, *, seed: int = 0,
-                 branches: int = 1, max_iterations: int = 100, tol: float = 1e-5,
-                 regularization: np.ndarray = gaussian.TRAJECTORY_REGULARIZATION,
-                 min_duration_std: float = DEFAULT_MIN_DURATION_STD, feature_scaling: str = "column",
-                 skill_name: str = "",
+                 branches: int = 1, options: LearningOptions = LearningOptions(), skill_name: str = "",
                  on_iteration: Callable[[int, float], None] | None = None) -> LearningResult:
     """Learn Θ from demonstrations already expressed in every frame.
 
@@ -69,13 +101,11 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         n_components: K.
         seed: seeds the k-means++ initialization (k-bins is deterministic).
         branches: number of skill instances B; 1 selects k-bins, more select k-means++.
-        max_iterations, tol: EM stops when the gain is below ``tol·|LL|`` after ≥ 5 iterations.
-        regularization: per tangent coordinate variance floor ``(7,)``.
-        min_duration_std: σ_min of the durations, in steps.
-        feature_scaling: ``"column"`` or ``"block"``, how the k-means++ features of a multi-branch skill are
-            scaled (:func:`skillseq.models.initialization.sample_features`).
+        options: EM's limits, the variance floors and the initialization's feature scaling.
         on_iteration: called with (iteration, log-likelihood) after each E-step (progress display).
     """
+    max_iterations, tol, regularization = options.max_iterations, options.tol, options.regularization
+    min_duration_std, feature_scaling = options.min_duration_std, options.feature_scaling
     lengths = np.array([len(points) for points in local_points])
     if lengths.sum() < n_components:
         raise NotEnoughData(f"{lengths.sum()} samples in {len(lengths)} demonstrations are fewer than "

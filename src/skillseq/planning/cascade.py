@@ -39,8 +39,8 @@ from skillseq.state import GLOBAL_FRAME, ROBOT_FRAME
 from skillseq.stats import gaussian, kl
 
 Divergence = Literal["variational", "matched"]
-_DIVERGENCES = ("variational", "matched")
-_WEIGHTINGS = ("paper", "feasibility", "relative")
+DIVERGENCES = ("variational", "matched")
+TRANSITION_WEIGHTINGS = ("paper", "feasibility", "relative")
 _PADDING_MEAN = np.r_[IDENTITY_POSE, 0.0]
 
 
@@ -74,10 +74,10 @@ class CascadeOptions:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.temperature) and self.temperature > 0):
             raise InvalidInput(f"temperature: must be a positive number, got {self.temperature!r}")
-        if self.divergence not in _DIVERGENCES:
-            raise InvalidInput(f"divergence: must be one of {list(_DIVERGENCES)}, got {self.divergence!r}")
-        if self.transition_weighting not in _WEIGHTINGS:
-            raise InvalidInput(f"transition_weighting: must be one of {list(_WEIGHTINGS)}, "
+        if self.divergence not in DIVERGENCES:
+            raise InvalidInput(f"divergence: must be one of {list(DIVERGENCES)}, got {self.divergence!r}")
+        if self.transition_weighting not in TRANSITION_WEIGHTINGS:
+            raise InvalidInput(f"transition_weighting: must be one of {list(TRANSITION_WEIGHTINGS)}, "
                                f"got {self.transition_weighting!r}")
         if not 0.0 <= self.prune_below <= 1.0:
             raise InvalidInput(f"prune_below: must be in [0, 1], got {self.prune_below!r}")

@@ -106,6 +106,47 @@ _S3 = manifold.TANGENT_ORIENTATION
 _B_MODES = ("paper", "exact")
 
 
+def _positive(value: object, name: str, allow_zero: bool = False) -> float:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise InvalidInput(f"{name}: expected a real number, got {value!r}") from None
+    if not math.isfinite(number) or number < 0 or (number == 0 and not allow_zero):
+        bound = "≥ 0" if allow_zero else "> 0"
+        raise InvalidInput(f"{name}: expected a finite number {bound}, got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class TrackingOptions:
+    """How :func:`track` weighs tracking against effort, and how long it iterates.
+
+    Attributes:
+        control_weight: ``r > 0`` of ``R = r I₇`` (default 1.0, see :data:`DEFAULT_CONTROL_WEIGHT`).
+        terminal_velocity_weight: ``q_v ≥ 0`` of ``Q_{v,T} = q_v I₇`` (default 0: free final velocity).
+        b_mode: ``"paper"`` (``B = [0; Δt I]``, as printed) or ``"exact"`` (``B = [½Δt² I; Δt I]``).
+        max_passes: at most this many Riccati passes (≥ 1).
+        tol: convergence threshold on the nominal change (see :data:`DEFAULT_TOL`).
+    """
+
+    control_weight: float = DEFAULT_CONTROL_WEIGHT
+    terminal_velocity_weight: float = DEFAULT_TERMINAL_VELOCITY_WEIGHT
+    b_mode: str = "paper"
+    max_passes: int = DEFAULT_MAX_PASSES
+    tol: float = DEFAULT_TOL
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "control_weight", _positive(self.control_weight, "control_weight"))
+        object.__setattr__(self, "terminal_velocity_weight",
+                           _positive(self.terminal_velocity_weight, "terminal_velocity_weight", allow_zero=True))
+        if self.b_mode not in _B_MODES:
+            raise InvalidInput(f"b_mode: expected one of {_B_MODES}, got {self.b_mode!r}")
+        if isinstance(self.max_passes, bool) or not isinstance(self.max_passes, (int, np.integer)) \
+                or self.max_passes < 1:
+            raise InvalidInput(f"max_passes: expected an integer ≥ 1, got {self.max_passes!r}")
+        object.__setattr__(self, "tol", _positive(self.tol, "tol"))
+
+
 @dataclass(frozen=True)
 class LQTResult:
     """Solution of :func:`track`.
@@ -174,9 +215,7 @@ class _Problem(NamedTuple):
 
 def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
           start_velocity: np.ndarray | None = None, dt: float = DEFAULT_DT,
-          control_weight: float = DEFAULT_CONTROL_WEIGHT,
-          terminal_velocity_weight: float = DEFAULT_TERMINAL_VELOCITY_WEIGHT,
-          b_mode: str = "paper", max_passes: int = DEFAULT_MAX_PASSES, tol: float = DEFAULT_TOL) -> LQTResult:
+          options: TrackingOptions = TrackingOptions()) -> LQTResult:
     """Riemannian LQT by Riccati recursions iterated along a nominal trajectory (math.md §12.1).
 
     Pass ``i`` linearizes the manifold dynamics about the nominal ``x̄`` (pass 1: ``x̄_t = x_1``), with
@@ -211,11 +250,7 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
         start: ``(8,)`` start state ``x_1``.
         start_velocity: ``(7,)`` ``v_1`` in ``T_{x_1}`` (default zero, as in the paper).
         dt: sampling period Δt in seconds (default 0.02, 50 Hz).
-        control_weight: ``r > 0`` of ``R = r I₇`` (default 1.0, see :data:`DEFAULT_CONTROL_WEIGHT`).
-        terminal_velocity_weight: ``q_v ≥ 0`` of ``Q_{v,T} = q_v I₇`` (default 0: free final velocity).
-        b_mode: ``"paper"`` (``B = [0; Δt I]``, as printed) or ``"exact"`` (``B = [½Δt² I; Δt I]``).
-        max_passes: at most this many Riccati passes (≥ 1).
-        tol: convergence threshold on the nominal change.
+        options: the weights, the input matrix B and the iteration's limits (:class:`TrackingOptions`).
 
     Returns:
         :class:`LQTResult` of the last accepted pass (at convergence, the fixed point).
@@ -225,11 +260,8 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
             non-unit quaternions, non-SPD covariances or invalid options.
         NumericalError: if a Riccati step meets a non-positive-definite control Hessian.
     """
-    problem = _validated(means, covariances, start, start_velocity, dt, control_weight,
-                         terminal_velocity_weight, b_mode)
-    if isinstance(max_passes, bool) or not isinstance(max_passes, (int, np.integer)) or max_passes < 1:
-        raise InvalidInput(f"max_passes: expected an integer ≥ 1, got {max_passes!r}")
-    tol = _positive(tol, "tol")
+    problem = _validated(means, covariances, start, start_velocity, dt, options)
+    max_passes, tol = options.max_passes, options.tol
     n_steps = problem.means.shape[0]
     if n_steps == 1:
         return _trivial_result(problem)
@@ -279,9 +311,7 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
 
 def track_batch(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
                 start_velocity: np.ndarray | None = None, dt: float = DEFAULT_DT,
-                control_weight: float = DEFAULT_CONTROL_WEIGHT,
-                terminal_velocity_weight: float = DEFAULT_TERMINAL_VELOCITY_WEIGHT,
-                b_mode: str = "paper") -> BatchLQTResult:
+                options: TrackingOptions = TrackingOptions()) -> BatchLQTResult:
     """Batch least-squares LQT in the single tangent space ``T_{x_1}`` (math.md §12.3) — a test oracle.
 
     With ``z = [Log_{x_1}(x); v]`` stacked over time, ``z = S_x z_1 + S_u u`` where
@@ -295,13 +325,12 @@ def track_batch(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
     model (e.g. all quaternions equal, orientation uncoupled). Memory and time are ``O(T²)`` and
     ``O(T³)``: use it for tests and short horizons only.
 
-    Args: as :func:`track` (without the iteration options).
+    Args: as :func:`track` (``options.max_passes`` and ``options.tol`` are not used: there is no iteration).
 
     Returns:
         :class:`BatchLQTResult`.
     """
-    problem = _validated(means, covariances, start, start_velocity, dt, control_weight,
-                         terminal_velocity_weight, b_mode)
+    problem = _validated(means, covariances, start, start_velocity, dt, options)
     n_steps = problem.means.shape[0]
     h, b1 = problem.dt, problem.b1
     weights, targets = _tracking_terms(problem, np.broadcast_to(problem.start, (n_steps, 8)))
@@ -336,15 +365,6 @@ def track_batch(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
 # validation
 
 
-def _positive(value: object, name: str, allow_zero: bool = False) -> float:
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise InvalidInput(f"{name}: expected a real number, got {value!r}") from None
-    if not math.isfinite(number) or number < 0 or (number == 0 and not allow_zero):
-        bound = "≥ 0" if allow_zero else "> 0"
-        raise InvalidInput(f"{name}: expected a finite number {bound}, got {value!r}")
-    return number
 
 
 def _precisions(covariances: np.ndarray) -> np.ndarray:
@@ -381,7 +401,7 @@ def _precisions(covariances: np.ndarray) -> np.ndarray:
 
 
 def _validated(means: object, covariances: object, start: object, start_velocity: object, dt: object,
-               control_weight: object, terminal_velocity_weight: object, b_mode: object) -> _Problem:
+               options: TrackingOptions) -> _Problem:
     means = validation.robot_states(means, "means", ndim=2)
     n_steps = means.shape[0]
     if n_steps < 1:
@@ -395,14 +415,13 @@ def _validated(means: object, covariances: object, start: object, start_velocity
         velocity = np.zeros(DIM)
     else:
         velocity = validation.as_array(start_velocity, "start_velocity", (DIM,), ndim=1)
-    if b_mode not in _B_MODES:
-        raise InvalidInput(f"b_mode: expected one of {_B_MODES}, got {b_mode!r}")
+    if not isinstance(options, TrackingOptions):
+        raise InvalidInput(f"options: expected a skillseq.planning.lqt.TrackingOptions, got {type(options).__name__}")
     h = _positive(dt, "dt")
     return _Problem(means=means, precisions=_precisions(covariances), start=start, start_velocity=velocity,
-                    dt=h, control_weight=_positive(control_weight, "control_weight"),
-                    terminal_velocity_weight=_positive(terminal_velocity_weight, "terminal_velocity_weight",
-                                                       allow_zero=True),
-                    b1=0.0 if b_mode == "paper" else 0.5 * h * h)
+                    dt=h, control_weight=options.control_weight,
+                    terminal_velocity_weight=options.terminal_velocity_weight,
+                    b1=0.0 if options.b_mode == "paper" else 0.5 * h * h)
 
 
 def _trivial_result(problem: _Problem) -> LQTResult:

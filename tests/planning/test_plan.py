@@ -1,0 +1,107 @@
+"""The one planning path (skillseq.planning.plan): its score against eq. (3) written out term by term, and
+Skill.plan / Skill.reproduce / Skill.decode / Task.plan all going through it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import skillseq as ss
+from skillseq import synthetic
+from skillseq.errors import InvalidInput
+from skillseq.geometry import frames, manifold
+from skillseq.planning import decode_components, lqt, plan_components
+
+
+@pytest.fixture(scope="module")
+def grasp():
+    demos = synthetic.approach_demonstrations(10, (synthetic.TOP, synthetic.SIDE), seed=0)
+    return ss.Skill.learn("grasp", demos, frames=["cap"], n_components=8, seed=0, branches=2), demos
+
+
+def _log_normal(x, mean, covariance):
+    """log N(x | μ, Σ) on R³ × S³ × R¹ with the residual Log_μ(x) (the paper's Gaussian on the manifold)."""
+    residual = manifold.log(mean, x)
+    _, log_det = np.linalg.slogdet(2 * np.pi * covariance)
+    return -0.5 * residual @ np.linalg.solve(covariance, residual) - 0.5 * log_det
+
+
+def _score(model, means, covariances, path, start, goal, restrict_final=True):
+    """log P(s, ξ_1, ξ_T) of eq. (3) for the path ``path``: π, durations, transitions, the two emissions, ε."""
+    with np.errstate(divide="ignore"):
+        total = np.log(model.init[path[0]])
+        cuts = np.flatnonzero(np.diff(path)) + 1
+        starts, stops = np.r_[0, cuts], np.r_[cuts, len(path)]
+        log_pmf = model.duration_log_pmf(len(path))
+        for start_index, stop_index in zip(starts, stops):
+            total += log_pmf[path[start_index], stop_index - start_index - 1]
+        for before, after in zip(path[starts[1:] - 1], path[starts[1:]]):
+            total += np.log(model.trans[before, after])
+        total += _log_normal(start, means[path[0]], covariances[path[0]])
+        if goal is not None:
+            total += _log_normal(goal, means[path[-1]], covariances[path[-1]])
+        if restrict_final:
+            total += np.log(model.exit[path[-1]])
+    return total
+
+
+def test_plan_score_is_eq_3_of_its_path_and_no_other_path_scores_higher(grasp):
+    skill, demos = grasp
+    state = demos[3].state_at(0)
+    world = state.frame_poses(skill.frames)
+    means, covariances = skill.model.global_gaussians(world)
+    goal = np.r_[frames.to_world(state.objects["cap"], synthetic.SIDE.grasp), synthetic.CLOSED_WIDTH]
+    plan = plan_components(skill.model, world, state.robot, goal)
+    assert plan.horizon == skill.model.mean_length
+    np.testing.assert_array_equal(plan.means, means[plan.path])
+    np.testing.assert_array_equal(plan.covariances, covariances[plan.path])
+    assert plan.log_likelihood == pytest.approx(_score(skill.model, means, covariances, plan.path, state.robot, goal),
+                                                rel=1e-10)
+    # Other valid paths of the same length, scored with the same observations, are not more likely.
+    for other_goal in (None, demos[0].robot[-1], demos[7].robot[-1]):
+        other = plan_components(skill.model, world, state.robot, other_goal).path
+        assert _score(skill.model, means, covariances, other, state.robot, goal) <= plan.log_likelihood + 1e-9
+
+
+def test_skill_task_and_decode_plan_through_the_same_path(grasp):
+    skill, demos = grasp
+    state = demos[5].state_at(0)
+    goal = demos[5].robot[-1]
+    plan = skill.plan(state, goal, horizon=90)
+    direct = plan_components(skill.model, state.frame_poses(skill.frames), state.robot, goal, 90)
+    np.testing.assert_array_equal(plan.path, direct.path)
+    assert plan.log_likelihood == direct.log_likelihood
+    reproduction = skill.reproduce(state, goal, horizon=90)
+    np.testing.assert_array_equal(reproduction.components, plan.path)
+    tracked = lqt.track(plan.means, plan.covariances, state.robot, dt=skill.dt)
+    np.testing.assert_array_equal(reproduction.poses, tracked.poses)
+    task_plan = ss.Task.compose([skill]).plan(state, goal, horizon=90)
+    np.testing.assert_array_equal(task_plan.path, plan.path)
+    assert task_plan.log_likelihood == plan.log_likelihood
+    decoded = decode_components(skill.model, state.frame_poses(skill.frames), demos[5].robot)
+    np.testing.assert_array_equal(skill.decode(demos[5]), decoded.path)
+    means, covariances = skill.model.global_gaussians(state.frame_poses(skill.frames))
+    emissions = sum(_log_normal(x, means[k], covariances[k]) for x, k in zip(demos[5].robot, decoded.path))
+    everything = _score(skill.model, means, covariances, decoded.path, demos[5].robot[0], None, restrict_final=False)
+    everything -= _log_normal(demos[5].robot[0], means[decoded.path[0]], covariances[decoded.path[0]])
+    assert decoded.log_likelihood == pytest.approx(everything + emissions, rel=1e-10)
+
+
+def test_tracking_options_reach_the_lqt(grasp):
+    skill, demos = grasp
+    state = demos[2].state_at(0)
+    stiff = skill.reproduce(state, tracking=ss.TrackingOptions(control_weight=1e-3))
+    default = skill.reproduce(state)
+    np.testing.assert_array_equal(stiff.components, default.components)
+    expected = lqt.track(default.means, default.covariances, state.robot, dt=skill.dt,
+                         options=ss.TrackingOptions(control_weight=1e-3))
+    np.testing.assert_array_equal(stiff.poses, expected.poses)
+    assert not np.array_equal(stiff.poses, default.poses)
+
+
+@pytest.mark.parametrize("horizon", [0, -3, 2.5, True])
+def test_bad_horizons_are_refused(grasp, horizon):
+    skill, demos = grasp
+    state = demos[0].state_at(0)
+    with pytest.raises(InvalidInput, match="horizon: must be at least 1 step"):
+        skill.plan(state, horizon=horizon)
