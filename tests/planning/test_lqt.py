@@ -12,6 +12,8 @@ from hypothesis import strategies as st
 from skillseq.errors import InvalidInput
 from skillseq.geometry import frames, manifold, quaternion
 from skillseq.planning import lqt
+from skillseq.planning.lqt import problem as problem_module
+from skillseq.planning.lqt import riccati, rollout
 from tests.conftest import poses, random_spd
 
 DT = 0.02
@@ -126,7 +128,7 @@ def _linear_model(problem, nominal):
 def _dense_lq(problem, nominal, z1):
     """Open-loop optimum of the time-varying LQ problem of one pass, by least squares over all controls."""
     models = _linear_model(problem, nominal)
-    weights, targets = lqt._tracking_terms(problem, nominal)
+    weights, targets = problem_module.tracking_terms(problem, nominal)
     n_controls = len(models)
 
     def simulate(u):
@@ -150,13 +152,13 @@ def test_riccati_recursion_matches_dense_solution_with_transports(rng, b_mode):
     """The backward recursion solves the transported LQ problem exactly (curved nominal, coupled Σ)."""
     n_steps = 12
     means, covariances, start = three_targets(rng, n_steps)
-    problem = lqt._validated(means, covariances, start, None, DT, lqt.TrackingOptions(0.3, 5.0, b_mode))
+    problem = problem_module.tracking_problem(means, covariances, start, None, DT, lqt.TrackingOptions(0.3, 5.0, b_mode))
     # A curved nominal that does not satisfy the dynamics (non-zero gaps c_t), as in any pass.
     nominal = manifold.exp(start, np.linspace(0, 1, n_steps)[:, None] * manifold.log(start, means[-1]))
     nominal[1:, :3] += 0.01 * rng.normal(size=(n_steps - 1, 3))
     z1 = np.concatenate([manifold.log(nominal[0], start), np.zeros(7)])
     expected_u, expected_z = _dense_lq(problem, nominal, z1)
-    gains = lqt._backward(*lqt._local_problem(problem, nominal), problem.control_weight)
+    gains = riccati.backward(*riccati.local_problem(problem, nominal), problem.control_weight)
     z, controls = z1, []
     for (at, bt, dt), gain in zip(_linear_model(problem, nominal), gains):
         u = -gain @ np.append(z, 1.0)
@@ -169,9 +171,9 @@ def test_riccati_recursion_matches_dense_solution_with_transports(rng, b_mode):
 def test_first_pass_in_start_tangent_space_matches_batch_predictions(rng):
     """Pass 1 is plain LQT in T_{x_1}: its recursion predicts the batch optimum (curved problem)."""
     means, covariances, start = three_targets(rng, 25)
-    problem = lqt._validated(means, covariances, start, None, DT, lqt.TrackingOptions(1.0, 0.0, "paper"))
+    problem = problem_module.tracking_problem(means, covariances, start, None, DT, lqt.TrackingOptions(1.0, 0.0, "paper"))
     nominal = np.tile(start, (25, 1))
-    gains = lqt._backward(*lqt._local_problem(problem, nominal), 1.0)
+    gains = riccati.backward(*riccati.local_problem(problem, nominal), 1.0)
     batch = lqt.track_batch(means, covariances, start)
     a = np.block([[np.eye(7), DT * np.eye(7)], [np.zeros((7, 7)), np.eye(7)]])
     b = np.vstack([np.zeros((7, 7)), DT * np.eye(7)])
@@ -219,7 +221,7 @@ def test_iteration_converges_on_three_targets_with_large_rotations(rng, control_
     assert result.cost == pytest.approx(history[-1], rel=0)
     assert history[-1] < history[0]
     # The reported cost is J of the returned reference.
-    recomputed = lqt._cost(lqt._validated(means, covariances, start, None, DT, lqt.TrackingOptions(control_weight, 0.0, "paper")),
+    recomputed = problem_module.cost(problem_module.tracking_problem(means, covariances, start, None, DT, lqt.TrackingOptions(control_weight, 0.0, "paper")),
                            result.poses, result.velocities, result.controls)
     assert result.cost == pytest.approx(recomputed, rel=1e-12)
 
@@ -242,17 +244,17 @@ def test_target_almost_half_a_turn_away_is_reached_without_spinning(angle):
 
 def test_damped_step_interpolates_between_previous_rollout_and_new_solution(rng):
     means, covariances, start = three_targets(rng, 60)
-    problem = lqt._validated(means, covariances, start, None, DT, lqt.TrackingOptions(1.0, 0.0, "paper"))
+    problem = problem_module.tracking_problem(means, covariances, start, None, DT, lqt.TrackingOptions(1.0, 0.0, "paper"))
     first_nominal = np.tile(start, (60, 1))
-    previous = lqt._rollout(problem, first_nominal, lqt._backward(*lqt._local_problem(problem, first_nominal), 1.0))
+    previous = rollout.rollout(problem, first_nominal, riccati.backward(*riccati.local_problem(problem, first_nominal), 1.0))
     nominal = previous[0]
-    gains = lqt._backward(*lqt._local_problem(problem, nominal), 1.0)
-    frozen = lqt._rollout(problem, nominal, lqt._damped(gains, previous, 0.0))
+    gains = riccati.backward(*riccati.local_problem(problem, nominal), 1.0)
+    frozen = rollout.rollout(problem, nominal, riccati.damped(gains, previous[1], previous[2], 0.0))
     np.testing.assert_allclose(frozen[0], nominal, rtol=0, atol=1e-12)
     assert frozen[3] < 1e-12
-    full = lqt._rollout(problem, nominal, lqt._damped(gains, previous, 1.0))
-    np.testing.assert_array_equal(full[0], lqt._rollout(problem, nominal, gains)[0])
-    half = lqt._rollout(problem, nominal, lqt._damped(gains, previous, 0.5))
+    full = rollout.rollout(problem, nominal, riccati.damped(gains, previous[1], previous[2], 1.0))
+    np.testing.assert_array_equal(full[0], rollout.rollout(problem, nominal, gains)[0])
+    half = rollout.rollout(problem, nominal, riccati.damped(gains, previous[1], previous[2], 0.5))
     assert 0.3 * full[3] < half[3] < 0.7 * full[3]
 
 
@@ -294,17 +296,43 @@ def test_rollout_applies_the_feedback_law_with_transports(rng, b_mode):
     """The float-level rollout equals math.md §12.1's law written with the manifold functions."""
     means, covariances, start = three_targets(rng, 40)
     velocity = np.concatenate([rng.normal(scale=0.05, size=3), rng.normal(scale=0.5, size=3), [0.01]])
-    problem = lqt._validated(means, covariances, start, velocity, DT, lqt.TrackingOptions(0.1, 0.0, b_mode))
+    problem = problem_module.tracking_problem(means, covariances, start, velocity, DT, lqt.TrackingOptions(0.1, 0.0, b_mode))
     # A nominal far from the rollout, so that every transport in the law matters.
     nominal = manifold.exp(start, np.linspace(0, 1, 40)[:, None] * manifold.log(start, means[-1]))
-    gains = lqt._backward(*lqt._local_problem(problem, nominal), problem.control_weight)
-    x, v, u, change = lqt._rollout(problem, nominal, gains)
+    gains = riccati.backward(*riccati.local_problem(problem, nominal), problem.control_weight)
+    x, v, u, change = rollout.rollout(problem, nominal, gains)
     z = np.concatenate([manifold.log(nominal, x), np.einsum("tij,tj->ti", manifold.transport(x, nominal), v)], axis=1)
     local_u = -np.einsum("tij,tj->ti", gains, np.concatenate([z[:-1], np.ones((39, 1))], axis=1))
     expected = np.einsum("tij,tj->ti", manifold.transport(nominal[:-1], x[:-1]), local_u)
     np.testing.assert_allclose(u, expected, rtol=0, atol=1e-9 * np.abs(u).max())
     assert change == pytest.approx(np.max(manifold.distance(nominal, x)), rel=1e-12)
     assert change > 0.1
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), b_mode=st.sampled_from(["paper", "exact"]),
+       spin=st.sampled_from([0.0, 0.5, 90.0]))
+def test_fast_rollout_agrees_with_the_numpy_reference(seed, b_mode, spin):
+    """The float-unrolled rollout and the one written with the manifold functions give the same states,
+    velocities, controls and nominal change, also for a nominal far from the rollout and for steps of more
+    than half a turn on S³ (``spin``: S³-rad/s of the start velocity; 90 · 0.02 s = 1.8 > π/2)."""
+    rng = np.random.default_rng(seed)
+    means, covariances, start = three_targets(rng, 30, angles=tuple(rng.uniform(0.2, 3.0, 3)))
+    velocity = np.concatenate([rng.normal(scale=0.05, size=3), spin * quaternion.normalize(rng.normal(size=4))[1:],
+                               [0.01]])
+    problem = problem_module.tracking_problem(means, covariances, start, velocity, DT,
+                                              lqt.TrackingOptions(control_weight=rng.uniform(0.01, 2.0),
+                                                                  b_mode=b_mode))
+    nominal = manifold.exp(start, np.linspace(0, 1, 30)[:, None] * manifold.log(start, means[-1]))
+    gains = riccati.backward(*riccati.local_problem(problem, nominal), problem.control_weight)
+    gains = gains * rng.uniform(0.9, 1.1, size=gains.shape)     # a law that is not the optimal one
+    fast = rollout.rollout(problem, nominal, gains)
+    reference = rollout.rollout_reference(problem, nominal, gains)
+    scale = max(1.0, np.abs(reference[1]).max())
+    np.testing.assert_allclose(fast[0], reference[0], rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(fast[1], reference[1], rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(fast[2], reference[2], rtol=0, atol=1e-9 * max(1.0, np.abs(reference[2]).max()))
+    assert fast[3] == pytest.approx(reference[3], rel=1e-9)
 
 
 def test_exact_b_mode_differs_slightly_from_the_paper_mode(rng):

@@ -50,13 +50,22 @@ def quat_log(q: np.ndarray) -> np.ndarray:
     ``θ = atan2(‖v‖, w) ∈ [0, π/2]``, ``Log_e(q) = θ v / ‖v‖`` (→ ``v / w`` as ``‖v‖ → 0``).
     """
     q = np.asarray(q, dtype=float)
+    return sphere_log(np.where(q[..., :1] < 0, -q, q))
+
+
+def sphere_log(q: np.ndarray) -> np.ndarray:
+    """``Log_e(q)`` on the sphere S³ itself, without resolving the double cover: ``θ = atan2(‖v‖, w) ∈ [0, π]``.
+
+    Equal to :func:`quat_log` for ``q_w ≥ 0``; for ``q_w < 0`` it is the longer way round (norm > π/2). The
+    LQT's rollout uses it (docs/theory.md, "Riemannian LQT").
+    """
+    q = np.asarray(q, dtype=float)
     w, v = q[..., 0], q[..., 1:]
     s = np.sqrt(v[..., 0] ** 2 + v[..., 1] ** 2 + v[..., 2] ** 2)
-    magnitude = np.abs(w)                           # double cover: work in the hemisphere w ≥ 0
     small = s < 1e-12
-    # θ/s with θ = atan2(s, |w|); → 1/|w| as s → 0 (|w| → 1 there)
-    scale = np.where(small, 1.0 / np.maximum(magnitude, 1e-300), np.arctan2(s, magnitude) / np.where(small, 1.0, s))
-    return v * (np.where(w < 0, -scale, scale))[..., None]
+    # θ/s with θ = atan2(s, w); → 1/w as s → 0 with w > 0 (w → 1 there)
+    scale = np.where(small & (w > 0), 1.0 / np.maximum(w, 1e-300), np.arctan2(s, w) / np.where(small, 1.0, s))
+    return v * scale[..., None]
 
 
 def rotation_exp(r: np.ndarray) -> np.ndarray:
