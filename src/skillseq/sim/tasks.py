@@ -14,11 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from skillseq.goal import Goal, ObjectGoal
 from skillseq.sim import skills as sk
 from skillseq.sim.controller import StepHook
 from skillseq.sim.demonstrator import ScriptedDemonstrator, random_start_pose
 from skillseq.sim.predicates import Verdict, task_succeeded
-from skillseq.sim.scene import CapState, sample_initial_state
+from skillseq.sim.scene import DEFAULT_LAYOUT, CapState, CellLayout, sample_initial_state
 
 
 def sequence_for(cap_state: CapState, defective: bool) -> str:
@@ -27,6 +28,25 @@ def sequence_for(cap_state: CapState, defective: bool) -> str:
     if defective:
         return "a2" if state == CapState.STANDING else f"a2_{state.value}"
     return "a1" if state == CapState.STANDING else f"a1_{state.value}"
+
+
+def task_goal(task: str, layout: CellLayout = DEFAULT_LAYOUT) -> Goal:
+    """The goal of Task-1 ('task1': the cap seated on the peg in the station) or Task-2 ('task2': the cap in
+    the container) as desired cap poses, whatever the cap's state (for :func:`skillseq.select_sequence`).
+
+    Positions only (the orientation is free): on the peg the cap's yaw does not matter, in the container
+    neither does its tilt. Task-1's tolerance is the success predicate's 6 mm (σ per axis), Task-2's a third
+    of the container's inner half width."""
+    if task == "task1":
+        sx, sy = layout.station_center
+        seated = sk.peg_top_in_station(layout) + layout.cap_top - layout.cap_height / 2
+        return Goal(objects={"cap": ObjectGoal(np.array([sx, sy, seated, 1.0, 0.0, 0.0, 0.0]), 0.006)})
+    if task == "task2":
+        cx, cy = layout.container_center
+        resting = layout.container_wall + layout.cap_apothem     # lying on the container floor
+        return Goal(objects={"cap": ObjectGoal(np.array([cx, cy, resting, 1.0, 0.0, 0.0, 0.0]),
+                                               layout.container_inner_half / 3)})
+    raise ValueError(f"task must be 'task1' or 'task2', got {task!r}")
 
 
 def task_of(sequence: str) -> str:
