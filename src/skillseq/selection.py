@@ -48,7 +48,7 @@ reachability) across calls, so repeated selections from new states only evaluate
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.stats import chi2
@@ -60,8 +60,9 @@ from skillseq.goal import Goal
 from skillseq.models.conditions import FrameGaussians
 from skillseq.models.tphsmm import TPHSMM
 from skillseq.planning.cascade import CascadeOptions, cascade, resolve_frame
+from skillseq.planning.plan import observation_log_emission
 from skillseq.planning.viterbi import hsmm_viterbi
-from skillseq.skill import Skill, observation_log_emission
+from skillseq.skill import Skill
 from skillseq.state import GLOBAL_FRAME, ROBOT_FRAME, State
 from skillseq.stats import gaussian
 from skillseq.task import Task
@@ -283,7 +284,7 @@ class SkillLibrary:
                                f"{sorted(self.skills)}")
         skill = self.skills[names[-1]]
         if len(names) == 1:
-            task = replace(Task.compose([skill]), options=self.options.cascade)
+            task = Task.compose([skill], self.options.cascade)
         else:
             prefix, _ = self._task(names[:-1])
             result = cascade(prefix.model, prefix.conditions, skill.model, skill.conditions, len(names) - 1,

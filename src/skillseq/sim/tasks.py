@@ -32,11 +32,12 @@ def sequence_for(cap_state: CapState, defective: bool) -> str:
 
 def task_goal(task: str, layout: CellLayout = DEFAULT_LAYOUT) -> Goal:
     """The goal of Task-1 ('task1': the cap seated on the peg in the station) or Task-2 ('task2': the cap in
-    the container) as desired cap poses, whatever the cap's state (for :func:`skillseq.select_sequence`).
+    the container) as a desired cap pose, whatever the cap's state (for :func:`skillseq.select_sequence`).
 
-    Positions only (the orientation is free): on the peg the cap's yaw does not matter, in the container
-    neither does its tilt. Task-1's tolerance is the success predicate's 6 mm (σ per axis), Task-2's a third
-    of the container's inner half width."""
+    Positions only (orientation free: the cap's yaw on the peg and its tilt in the container do not matter);
+    tolerances (σ per axis): the success predicate's 6 mm on the peg, a third of the container's inner half
+    width. Task-1's peg preparation (pick·insert) cannot be chosen from a goal: insert's frames {r, g} give
+    it no effect model of the peg, so no model predicts the peg in the station (docs/selection.md)."""
     if task == "task1":
         sx, sy = layout.station_center
         seated = sk.peg_top_in_station(layout) + layout.cap_top - layout.cap_height / 2
