@@ -202,3 +202,23 @@ def test_planning_errors_explain_themselves(task, grasp, place):
     strict = ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting="feasibility", prune_below=1e-3))
     with pytest.raises(InfeasibleHorizon, match="no transition from skill 'grasp' into skill 'place' survives eq. \\(4\\)"):
         strict.plan(state)
+
+
+def test_task_files_hold_skill_records_and_need_their_conditions(task, tmp_path):
+    """The task file stores every skill as Skill.to_record does (under skills/<n>/), and refuses a skill or a
+    composed model without condition models (composition and execution need them)."""
+    header, arrays = task.to_record()
+    for n, skill in enumerate(task.skills):
+        record, skill_arrays = skill.to_record(f"skills/{n}/")
+        assert header["skills"][n] == record
+        for name, array in skill_arrays.items():
+            np.testing.assert_array_equal(arrays[name], array)
+    again = ss.Task.from_record(header, arrays, "memory")
+    np.testing.assert_array_equal(again.model.trans, task.model.trans)
+    assert again.names == task.names and again.options == task.options
+    bare = dict(header, skills=[{k: v for k, v in header["skills"][0].items() if k != "conditions"}, header["skills"][1]])
+    with pytest.raises(InvalidModelFile, match="memory: task file lacks the condition models of skill 0"):
+        ss.Task.from_record(bare, arrays, "memory")
+    composed = {k: v for k, v in header.items() if k != "conditions"}
+    with pytest.raises(InvalidModelFile, match="memory: task file lacks the condition models of the composed model"):
+        ss.Task.from_record(composed, arrays, "memory")

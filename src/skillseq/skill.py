@@ -11,7 +11,7 @@ modified Viterbi with only the first and last observation (eq. (3)) → Riemanni
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -147,33 +147,44 @@ class Skill:
                             velocities=result.velocities, means=plan.means, covariances=plan.covariances,
                             log_likelihood=plan.log_likelihood, tracking=result)
 
-    def save(self, path: str | Path) -> Path:
-        """Write the skill file (skillseq archive of kind ``"skill"``; atomic, no pickle)."""
-        model_header, arrays = model_to_record(self.model)
+    def to_record(self, prefix: str = "") -> tuple[dict, dict[str, np.ndarray]]:
+        """The skill's header fields and arrays as in a skill file (docs/file-formats.md), with ``prefix``
+        before every array name (a task file stores its skills under ``skills/<n>/``)."""
+        model_header, arrays = model_to_record(self.model, prefix + "model/")
         header = {"name": self.name, "dt": self.dt, "info": self.info, "model": model_header}
         if self.conditions is not None:
-            header["conditions"], condition_arrays = conditions_to_record(self.conditions)
+            header["conditions"], condition_arrays = conditions_to_record(self.conditions, prefix + "conditions/")
             arrays.update(condition_arrays)
+        return header, arrays
+
+    @classmethod
+    def from_record(cls, header: Mapping, arrays: Mapping[str, np.ndarray], where: str, prefix: str = "") -> Skill:
+        """Rebuild and check a skill written by :meth:`to_record`; raises :class:`InvalidModelFile` naming
+        ``where`` and the field that is missing or wrong."""
+        try:
+            model = model_from_record(header["model"], arrays, where, prefix + "model/")
+            conditions = None
+            if "conditions" in header:
+                conditions = conditions_from_record(header["conditions"], arrays, where, prefix + "conditions/")
+                conditions.check(model.initial_components, model.final_components, where)
+            return cls(name=str(header["name"]), model=model, dt=float(header["dt"]), info=dict(header["info"]),
+                       conditions=conditions)
+        except KeyError as exc:
+            raise InvalidModelFile(f"{where}: lacks the field {exc}") from None
+        except InvalidInput as exc:
+            raise InvalidModelFile(str(exc)) from None
+
+    def save(self, path: str | Path) -> Path:
+        """Write the skill file (skillseq archive of kind ``"skill"``; atomic, no pickle)."""
         path = Path(path)
-        archive.write_archive(path, FILE_KIND, FILE_VERSION, header, arrays)
+        archive.write_archive(path, FILE_KIND, FILE_VERSION, *self.to_record())
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> Skill:
         """Read a skill file; corrupt, truncated, foreign or newer files raise :class:`InvalidModelFile`."""
         header, arrays = archive.read_archive(path, FILE_KIND, FILE_VERSION)
-        try:
-            model = model_from_record(header["model"], arrays, f"{path}")
-            conditions = None
-            if "conditions" in header:
-                conditions = conditions_from_record(header["conditions"], arrays, f"{path}")
-                conditions.check(model.initial_components, model.final_components, f"{path}")
-            return cls(name=str(header["name"]), model=model, dt=float(header["dt"]), info=dict(header["info"]),
-                       conditions=conditions)
-        except KeyError as exc:
-            raise InvalidModelFile(f"{path}: skill header lacks the field {exc}") from None
-        except InvalidInput as exc:
-            raise InvalidModelFile(str(exc)) from None
+        return cls.from_record(header, arrays, f"{path}")
 
 
 def local_trajectories(demo: Demonstration, frames: Sequence[str]) -> np.ndarray:

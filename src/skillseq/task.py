@@ -27,9 +27,10 @@ import numpy as np
 
 from skillseq import archive
 from skillseq.errors import InfeasibleHorizon, InvalidInput, InvalidModelFile
-from skillseq.models.conditions import ConditionModels, conditions_from_record, conditions_to_record
-from skillseq.models.tphsmm import TPHSMM, Provenance, model_from_record, model_to_record
-from skillseq.planning.cascade import CascadeOptions, Junction, cascade
+from skillseq.models.conditions import ConditionModels
+from skillseq.models.tphsmm import TPHSMM
+from skillseq.planning.cascade import CascadeOptions, Junction, as_first_skill, cascade, check_provenance
+from skillseq.planning.diagnosis import infeasibility_message
 from skillseq.planning.plan import plan_components
 from skillseq.planning.viterbi import Segment
 from skillseq.skill import Skill
@@ -37,6 +38,8 @@ from skillseq.state import State
 
 FILE_KIND = "task"
 FILE_VERSION = 1
+JUNCTION_ARRAYS = ("final", "initial", "costs", "log_weights")
+"""The arrays of a :class:`Junction` in a task file (``junctions/<n>/<name>``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,7 +141,7 @@ class Task:
         first = skills[0]
         first.conditions.check(first.model.initial_components, first.model.final_components,
                                f"Task.compose: condition models of '{first.name}'")
-        model = _relabelled(first.model, first.name)
+        model = as_first_skill(first.model, first.name)
         conditions, junctions = first.conditions, []
         for position, skill in enumerate(skills[1:], start=1):
             result = cascade(model, conditions, skill.model, skill.conditions, position, skill.name, options)
@@ -183,7 +186,8 @@ class Task:
             result = plan_components(self.model, state.frame_poses(self.model.frames), state.robot, goal, horizon,
                                      restrict_final)
         except InfeasibleHorizon as exc:
-            raise InfeasibleHorizon(self._infeasibility(horizon, str(exc))) from None
+            raise InfeasibleHorizon(infeasibility_message(self.model, self.junctions, self.names, self.options, horizon,
+                                                          str(exc))) from None
         return Plan(path=result.path, segments=self._split(result.path), component_segments=result.segments,
                     log_likelihood=result.log_likelihood, means=result.means, covariances=result.covariances,
                     state=state, goal=None if goal is None else np.array(goal, dtype=float))
@@ -203,73 +207,56 @@ class Task:
                                   original=original[start:stop], start=int(start), stop=int(stop))
                      for h, (start, stop) in enumerate(zip(starts, stops)))
 
-    def _infeasibility(self, horizon: int, viterbi_message: str) -> str:
-        """Explain an infeasible plan: unreachable final components (eq. (4)) or a horizon that does not fit."""
-        reachable = np.zeros(self.model.n_components, bool)
-        frontier = list(self.model.initial_components)
-        reachable[frontier] = True
-        while frontier:
-            successors = np.flatnonzero(self.model.trans[frontier].sum(axis=0) > 0)
-            frontier = [k for k in successors if not reachable[k]]
-            reachable[frontier] = True
-        head = f"Task.plan ('{'·'.join(self.names)}', T={horizon}): "
-        positions = np.array([p.position for p in self.model.provenance])
-        blocked = [h for h in range(1, len(self.skills)) if not reachable[positions == h].any()]
-        if reachable[self.model.final_components].any() or not blocked:
-            return (head + f"{viterbi_message} The default horizon is the sum of the skills' mean lengths, "
-                    f"{self.model.mean_length} steps.")
-        blocked = blocked[0]
-        junction = self.junctions[blocked - 1]
-        largest = float(np.exp(junction.log_weights.max()))
-        return (head + f"no final component of the last skill can be reached: no transition from skill "
-                f"'{self.skills[blocked - 1].name}' into skill '{self.skills[blocked].name}' survives eq. (4) "
-                f"(transition_weighting={self.options.transition_weighting!r}, prune_below={self.options.prune_below:g}; "
-                f"largest weight {largest:.3g}, smallest KL cost {junction.costs.min():.4g} nats at "
-                f"temperature {self.options.temperature:g}): none of its end states matches a precondition of the "
-                f"next skill. Raise the temperature, lower prune_below, or use transition_weighting='paper'.")
-
-    def save(self, path: str | Path) -> Path:
-        """Write the task file (skillseq archive of kind ``"task"``, docs/file-formats.md; atomic, no pickle).
-
-        The composed model and its conditions are stored under the same names and layout as in a skill file
-        (``model/…``, ``conditions/…``); each skill under ``skills/<n>/…``; eq. (4) under ``junctions/<n>/…``.
-        """
-        header = {"name": "·".join(self.names), "dt": self.dt, "options": self.options.to_record(), "skills": []}
-        header["model"], arrays = model_to_record(self.model)
-        header["conditions"], condition_arrays = conditions_to_record(self.conditions)
-        arrays.update(condition_arrays)
+    def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The task file's header and arrays (docs/file-formats.md): the composed model and its conditions
+        under the same names and layout as a skill file (``model/…``, ``conditions/…``, with the name
+        ``a·b·…`` and no info), each skill's record under ``skills/<n>/…``, eq. (4) under ``junctions/<n>/…``."""
+        composed = Skill(name="·".join(self.names), model=self.model, dt=self.dt, conditions=self.conditions)
+        header, arrays = composed.to_record()
+        del header["info"]
+        header["options"], header["skills"] = self.options.to_record(), []
         for n, skill in enumerate(self.skills):
-            record, skill_arrays = _skill_to_record(skill, f"skills/{n}/")
+            record, skill_arrays = skill.to_record(f"skills/{n}/")
             header["skills"].append(record)
             arrays.update(skill_arrays)
         for n, junction in enumerate(self.junctions):
-            arrays.update({f"junctions/{n}/{name}": getattr(junction, name)
-                           for name in ("final", "initial", "costs", "log_weights")})
+            arrays.update({f"junctions/{n}/{name}": getattr(junction, name) for name in JUNCTION_ARRAYS})
+        return header, arrays
+
+    @classmethod
+    def from_record(cls, header: Mapping, arrays: Mapping[str, np.ndarray], where: str) -> Task:
+        """Rebuild and check a task written by :meth:`to_record`; raises :class:`InvalidModelFile` naming
+        ``where`` and what is missing or inconsistent."""
+        try:
+            skills = tuple(Skill.from_record(record, arrays, f"{where}: skill {n}", f"skills/{n}/")
+                           for n, record in enumerate(header["skills"]))
+            composed = Skill.from_record({**header, "info": {}}, arrays, where)
+            junctions = tuple(Junction(*(np.asarray(arrays[f"junctions/{n}/{name}"]) for name in JUNCTION_ARRAYS))
+                              for n in range(len(skills) - 1))
+            options = CascadeOptions(**header["options"])
+            missing = [n for n, skill in enumerate(skills) if skill.conditions is None]
+            if composed.conditions is None or missing:
+                raise InvalidModelFile(f"{where}: task file lacks the condition models of "
+                                       f"{'the composed model' if composed.conditions is None else f'skill {missing[0]}'}")
+            check_provenance(composed.model, [(skill.name, skill.model.n_components) for skill in skills], where)
+        except KeyError as exc:
+            raise InvalidModelFile(f"{where}: task file lacks the field {exc}") from None
+        except (InvalidInput, TypeError) as exc:
+            raise InvalidModelFile(f"{exc}" if isinstance(exc, InvalidInput) else f"{where}: {exc}") from None
+        return cls(skills=skills, model=composed.model, conditions=composed.conditions, junctions=junctions,
+                   options=options)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the task file (skillseq archive of kind ``"task"``; atomic, no pickle; see :meth:`to_record`)."""
         path = Path(path)
-        archive.write_archive(path, FILE_KIND, FILE_VERSION, header, arrays)
+        archive.write_archive(path, FILE_KIND, FILE_VERSION, *self.to_record())
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> Task:
         """Read a task file; corrupt, truncated, foreign, newer or inconsistent files raise :class:`InvalidModelFile`."""
         header, arrays = archive.read_archive(path, FILE_KIND, FILE_VERSION)
-        where = f"{path}"
-        try:
-            skills = tuple(_skill_from_record(record, arrays, f"{where}: skill {n}", f"skills/{n}/")
-                           for n, record in enumerate(header["skills"]))
-            model = model_from_record(header["model"], arrays, where)
-            conditions = conditions_from_record(header["conditions"], arrays, where)
-            conditions.check(model.initial_components, model.final_components, where)
-            junctions = tuple(Junction(*(np.asarray(arrays[f"junctions/{n}/{name}"])
-                                         for name in ("final", "initial", "costs", "log_weights")))
-                              for n in range(len(skills) - 1))
-            options = CascadeOptions(**header["options"])
-        except KeyError as exc:
-            raise InvalidModelFile(f"{where}: task file lacks the field {exc}") from None
-        except (InvalidInput, TypeError) as exc:
-            raise InvalidModelFile(f"{exc}" if isinstance(exc, InvalidInput) else f"{where}: {exc}") from None
-        _check_provenance(model, skills, where)
-        return cls(skills=skills, model=model, conditions=conditions, junctions=junctions, options=options)
+        return cls.from_record(header, arrays, f"{path}")
 
 
 def _check_skills(skills: tuple[Skill, ...]) -> None:
@@ -284,38 +271,3 @@ def _check_skills(skills: tuple[Skill, ...]) -> None:
         if abs(skill.dt - skills[0].dt) > 1e-12:
             raise InvalidInput(f"Task.compose: skill {n} ('{skill.name}') has dt = {skill.dt}, skill 0 "
                                f"('{skills[0].name}') dt = {skills[0].dt}; horizons would mix time scales")
-
-
-def _relabelled(model: TPHSMM, name: str) -> TPHSMM:
-    """The first skill's model with provenance (position 0, its name, k, ()) — the root of every parent path."""
-    provenance = tuple(Provenance(0, name, k) for k in range(model.n_components))
-    return TPHSMM(frames=model.frames, factor_frames=model.factor_frames, factor_means=model.factor_means,
-                  factor_covariances=model.factor_covariances, init=model.init, trans=model.trans, exit=model.exit,
-                  duration_mean=model.duration_mean, duration_std=model.duration_std,
-                  mean_length=model.mean_length, provenance=provenance)
-
-
-def _skill_to_record(skill: Skill, prefix: str) -> tuple[dict, dict[str, np.ndarray]]:
-    """A skill's header fields and arrays as in a skill file, with ``prefix`` before every array name."""
-    model_header, arrays = model_to_record(skill.model, prefix + "model/")
-    condition_header, condition_arrays = conditions_to_record(skill.conditions, prefix + "conditions/")
-    arrays.update(condition_arrays)
-    return {"name": skill.name, "dt": skill.dt, "info": skill.info, "model": model_header,
-            "conditions": condition_header}, arrays
-
-
-def _skill_from_record(record: Mapping, arrays: Mapping[str, np.ndarray], where: str, prefix: str) -> Skill:
-    model = model_from_record(record["model"], arrays, where, prefix + "model/")
-    conditions = conditions_from_record(record["conditions"], arrays, where, prefix + "conditions/")
-    conditions.check(model.initial_components, model.final_components, where)
-    return Skill(name=str(record["name"]), model=model, dt=float(record["dt"]), info=dict(record["info"]),
-                 conditions=conditions)
-
-
-def _check_provenance(model: TPHSMM, skills: tuple[Skill, ...], where: str) -> None:
-    """Every composed component must name a skill position, that skill's name and one of its components."""
-    for k, record in enumerate(model.provenance):
-        if not 0 <= record.position < len(skills) or record.skill != skills[record.position].name \
-                or not 0 <= record.component < skills[record.position].model.n_components:
-            raise InvalidModelFile(f"{where}: provenance of component {k} ({record}) does not match the task's "
-                                   f"skills {[skill.name for skill in skills]}")

@@ -25,7 +25,7 @@ components) takes milliseconds.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -192,6 +192,25 @@ def resolve_frame(entity: str, effect: Mapping[str, FrameGaussians], anchors: Ma
             return predictions[name].pose_log_det, 0 if name == entity else 1 if name == GLOBAL_FRAME else 2, order
         anchor = min(enumerate(predictions), key=rank)[1]
     return anchor, np.asarray(predictions[anchor].mean[:7], dtype=float)
+
+
+def as_first_skill(model: TPHSMM, name: str) -> TPHSMM:
+    """The first skill's model with provenance (position 0, its name, k, ()): the root of every parent path."""
+    provenance = tuple(Provenance(0, name, k) for k in range(model.n_components))
+    return TPHSMM(frames=model.frames, factor_frames=model.factor_frames, factor_means=model.factor_means,
+                  factor_covariances=model.factor_covariances, init=model.init, trans=model.trans, exit=model.exit,
+                  duration_mean=model.duration_mean, duration_std=model.duration_std,
+                  mean_length=model.mean_length, provenance=provenance)
+
+
+def check_provenance(model: TPHSMM, skills: Sequence[tuple[str, int]], where: str) -> None:
+    """Raise :class:`InvalidInput` unless every component of the composed ``model`` names a skill position, that
+    skill's name and one of its components; ``skills`` holds ``(name, n_components)`` in task order."""
+    for k, record in enumerate(model.provenance):
+        if not 0 <= record.position < len(skills) or record.skill != skills[record.position][0] \
+                or not 0 <= record.component < skills[record.position][1]:
+            raise InvalidInput(f"{where}: provenance of component {k} ({record}) does not match the task's "
+                               f"skills {[name for name, _ in skills]}")
 
 
 def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, second_conditions: ConditionModels,
