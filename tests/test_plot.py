@@ -16,6 +16,7 @@ import skillseq as ss  # noqa: E402
 from skillseq import cli, plot, synthetic  # noqa: E402
 from skillseq.errors import InvalidInput, UnknownFrame  # noqa: E402
 from skillseq.geometry import frames  # noqa: E402
+from skillseq.plot import graph_layout  # noqa: E402
 
 K = 8
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -93,14 +94,14 @@ def test_branches_sit_in_separate_rows_of_the_graph():
     """The HSMM of the paper's Fig. 3 (0-based): initial 3, branches 3 → 0 → 4 and 3 → 2 → 1."""
     trans = np.zeros((5, 5))
     trans[3, 0], trans[3, 2], trans[0, 4], trans[2, 1] = 0.6, 0.4, 1.0, 1.0
-    column, row = plot._graph_layout(trans, np.array([3]))
+    column, row = graph_layout.layers(trans, np.array([3]))
     np.testing.assert_array_equal(column, [1, 2, 1, 0, 2])
     assert row[3] == 0 and np.sign(row[0]) == np.sign(row[4]) == -np.sign(row[2]) == -np.sign(row[1]) != 0
 
 
 def test_long_chains_wrap_into_bands():
     column, row = np.arange(24), np.zeros(24)
-    positions, adjacent = plot._graph_positions(column, row)
+    positions, adjacent = graph_layout.positions(column, row)
     assert len(np.unique(positions[:, 1])) > 1
     assert all(adjacent(h, h + 1) for h in range(23))       # consecutive nodes are neighbours, also across bands
     steps = np.diff(positions, axis=0)
@@ -188,11 +189,11 @@ def test_cli_show_writes_the_figure(learned, demos, tmp_path, capsys):
 
 
 def test_matplotlib_stays_out_of_the_library_below_layer_8():
-    """``import skillseq`` loads neither matplotlib nor skillseq.plot, and no module but plot imports matplotlib."""
+    """``import skillseq`` loads neither matplotlib nor skillseq.plot, and no module outside plot/ imports matplotlib."""
     code = "import sys, skillseq; assert 'matplotlib' not in sys.modules and 'skillseq.plot' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
     package = Path(ss.__file__).parent
     importers = sorted(str(path.relative_to(package)) for path in package.rglob("*.py")
                        if any(line.lstrip().startswith(("import matplotlib", "from matplotlib"))
                               for line in path.read_text().splitlines()))
-    assert importers == ["plot.py"]
+    assert importers and all(name.startswith("plot/") for name in importers)
