@@ -5,6 +5,7 @@
     skillseq learn DEMOS --name grasp --frames cap --components 28 -o grasp.skill
     skillseq compose pick.skill insert.skill -o task.task
     skillseq plan task.task --state state.json --goal goal.json
+    skillseq select grasp.skill drop.skill ... --state state.json --goal goal.json    choose the sequence
     skillseq run report/ --sequence a2 --seed 7 [--video run.mp4]     one Alg. 2 run in the simulated cell
     skillseq show grasp.skill [--figure fig.png]    a summary (and figure) of a skill file
 
@@ -120,6 +121,17 @@ def _parser() -> argparse.ArgumentParser:
                       help="let s* end in any component, not only a final one of the last skill")
     plan.set_defaults(run=_plan)
 
+    select = commands.add_parser("select", help="choose the skill sequence that takes a state to a goal (ranked "
+                                 "candidates, best first)")
+    select.add_argument("skills", type=Path, nargs="+", help="the library: .skill files (a skill may be used repeatedly)")
+    select.add_argument("--state", type=Path, required=True, help="JSON file of the observed system state")
+    select.add_argument("--goal", type=Path, required=True, help="JSON file of the goal: {\"robot\": [8]} and/or "
+                        "{\"objects\": {name: {\"pose\": [7], \"position_tolerance\": m, \"orientation_tolerance\": "
+                        "rad or null}}}")
+    select.add_argument("--max-length", type=int, default=4, help="longest sequence considered (default 4)")
+    select.add_argument("--show", type=int, default=5, help="candidates to print (default 5)")
+    select.set_defaults(run=_select)
+
     run = commands.add_parser("run", help="execute a task sequence once in the simulated cell (Alg. 2), with the "
                               "skills and tasks of a `skillseq demo` report folder")
     run.add_argument("report", type=Path, help="report folder written by `skillseq demo`")
@@ -208,6 +220,31 @@ def _plan(arguments: argparse.Namespace) -> int:
     for segment in plan.segments:
         runs = [int(k) for i, k in enumerate(segment.original) if i == 0 or segment.original[i - 1] != k]
         print(f"| {segment.position}: {segment.skill} | {segment.start}–{segment.stop} | {runs} |")
+    return 0
+
+
+def _select(arguments: argparse.Namespace) -> int:
+    from skillseq.goal import Goal
+    from skillseq.selection import select_sequence
+    from skillseq.skill import Skill
+    skills = [Skill.load(path) for path in dict.fromkeys(arguments.skills)]
+    state = read_state(arguments.state)
+    goal = Goal.from_record(_read_json(arguments.goal), f"{arguments.goal}")
+    start = time.perf_counter()
+    selection = select_sequence(skills, state, goal, max_length=arguments.max_length)
+    elapsed = time.perf_counter() - start
+    counts = selection.counts
+    print(f"{len(selection)} candidate(s) of at most {arguments.max_length} skills in {elapsed:.3f} s "
+          f"({counts.considered} extensions considered, {counts.precondition} pruned by preconditions, "
+          f"{counts.junction} by eq. (4), {counts.goal_unreached} not reaching the goal, {counts.bounded} bounded)")
+    if not len(selection):
+        raise InvalidInput(f"{arguments.goal}: no sequence of at most {arguments.max_length} of the skills "
+                           f"{[skill.name for skill in skills]} reaches this goal from {arguments.state}")
+    print("| rank | sequence | score | goal log-likelihood | K |")
+    print("|---|---|---|---|---|")
+    for rank, candidate in enumerate(selection[:arguments.show], start=1):
+        print(f"| {rank} | {' '.join(candidate.names)} | {candidate.score:.2f} | {candidate.goal_log_likelihood:.2f} "
+              f"| {candidate.task.model.n_components} |")
     return 0
 
 

@@ -15,7 +15,8 @@ have (paper §V-B):
   the most certain frame's (smallest pose log det, as the anchor of eq. (5)), pushed to the world,
   ``N(μ̂_o, Σ̂_o)``. Entities the prefix does not move stay where they were observed.
 * **precondition pruning** — skill a may follow k_f only through an initial component k_i whose precondition
-  ``Γ_1(k_i)[p]`` is likely at the predicted state in every one of its frames p: the predicted robot state
+  ``Γ_1(k_i)[p]`` is likely at the predicted state in its most certain frame p (smallest pose log det; the
+  other frames record where the few demonstrations happened to start): the predicted robot state
   seen from the predicted pose of p, ``N(f⁻¹_{X̂_p}(μ̂_r), Σ_loc)`` with Σ_loc the robot's and the frame's
   predicted covariances in p (first order), against ``N(μ_1, Σ_1)``: squared Mahalanobis distance of the
   mean offset under ``Σ_1 + Σ_loc`` at most the χ²₇ quantile ``1 − α`` (:attr:`SelectionOptions.significance`).
@@ -198,27 +199,33 @@ class _Prediction:
 
 @dataclass(frozen=True, eq=False)
 class _Preconditions:
-    """A skill's Γ_1 stacked for the tests: initial components, which start with an empty hand (``free``) and
-    their gripper mean and variance, and per frame the indices, means and covariances of the others."""
+    """A skill's Γ_1 stacked for the tests: its initial components, which of them start with an empty hand
+    (``free``), and per frame (→ rows, means, covariances) the entries of the others (``held``) and of the
+    free ones (``every``)."""
 
     components: np.ndarray
     free: np.ndarray
-    gripper: tuple[np.ndarray, np.ndarray]
-    frames: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+    held: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+    every: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
 
     @classmethod
     def of(cls, skill: Skill, free_gripper: float | None) -> _Preconditions:
         components = skill.conditions.initial_components
         entries = [skill.conditions.precondition[int(k)] for k in components]
-        world = [by_frame[GLOBAL_FRAME] for by_frame in entries]
-        free = np.array([free_gripper is not None and entry.mean[7] >= free_gripper for entry in world], bool)
-        gripper = (np.array([entry.mean[7] for entry in world]), np.array([entry.covariance[6, 6] for entry in world]))
-        frames = {}
-        for p in dict.fromkeys(p for index, by_frame in enumerate(entries) if not free[index] for p in by_frame):
-            rows = np.array([index for index, by_frame in enumerate(entries) if not free[index] and p in by_frame])
-            frames[p] = (rows, np.stack([entries[i][p].mean for i in rows]),
-                         np.stack([entries[i][p].covariance for i in rows]))
-        return cls(components, free, gripper, frames)
+        free = np.array([free_gripper is not None and by_frame[GLOBAL_FRAME].mean[7] >= free_gripper
+                         for by_frame in entries], bool)
+        held = [(index, p) for index, by_frame in enumerate(entries) if not free[index] for p in by_frame]
+        every = [(index, p) for index, by_frame in enumerate(entries) if free[index] for p in by_frame]
+
+        def stacked(pairs: list[tuple[int, str]]) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+            tables = {}
+            for p in dict.fromkeys(q for _, q in pairs):
+                rows = np.array([index for index, q in pairs if q == p])
+                tables[p] = (rows, np.stack([entries[i][p].mean for i in rows]),
+                             np.stack([entries[i][p].covariance for i in rows]))
+            return tables
+
+        return cls(components, free, stacked(held), stacked(every))
 
 
 @dataclass(frozen=True, eq=False)
@@ -357,7 +364,7 @@ class SkillLibrary:
 
     def _grow(self, node: _Node, name: str, skill: Skill, state: State, counts: dict, cache: dict) -> _Node | None:
         """``node`` + ``skill`` if some live final component of ``node`` admits it, else None (counted)."""
-        admitted = {f: self._admitted(name, prediction, cache) for f, prediction in node.live.items()}
+        admitted = {f: self._admitted(name, prediction, not node.names, cache) for f, prediction in node.live.items()}
         if not any(len(a) for a in admitted.values()):
             counts["precondition"] += 1
             return None
@@ -392,28 +399,45 @@ class SkillLibrary:
         return _Node(node.names + (name,), task, live, admitted[-1] if not node.names else node.admitted_initial,
                      tuple(blocked), node.bound + self._bound[name])
 
-    def _admitted(self, name: str, prediction: _Prediction, cache: dict) -> np.ndarray:
-        """Initial components of skill ``name`` (its own indices) whose precondition is likely at ``prediction``."""
-        key = (name, prediction.key)
+    def _admitted(self, name: str, prediction: _Prediction, observed: bool, cache: dict) -> np.ndarray:
+        """Initial components of skill ``name`` (its own indices) whose precondition is likely at ``prediction``
+        (module docstring; ``observed``: the prediction is the observed state)."""
+        key = (name, prediction.key, observed)
         if key in cache:
             return cache[key]
         table = self._preconditions[name]
-        mean, variance = table.gripper
-        offset = prediction.robot[7] - mean
-        likely = offset ** 2 / (variance + prediction.robot_cov[6, 6]) <= self._chi2[1]
-        likely |= ~table.free
-        for frame, (rows, means, covariances) in table.frames.items():
+        free = self.options.free_gripper
+        likely = np.ones(len(table.components), bool)
+        if free is not None:
+            likely &= table.free == (prediction.robot[7] >= free)
+        for frame, (rows, distances, _) in self._frame_tests(table.held, prediction):
+            likely[rows] &= distances <= self._chi2[7]
+        if observed and likely[table.free].any():
+            log_likelihood = np.zeros(len(table.components))
+            for frame, (rows, _, densities) in self._frame_tests(table.every, prediction):
+                log_likelihood[rows] += densities
+            candidates = likely & table.free
+            best = log_likelihood[candidates].max()
+            likely[table.free] &= log_likelihood[table.free] >= best + np.log(self.options.junction_ratio)
+        cache[key] = table.components[likely]
+        return cache[key]
+
+    @staticmethod
+    def _frame_tests(tables: dict, prediction: _Prediction):
+        """Per frame: ``(rows, squared Mahalanobis distances, log densities)`` of the predicted robot state seen
+        from the frame under ``N(μ_1, Σ_1 + Σ_loc)``; +inf / −inf where the state lacks the frame's object."""
+        for frame, (rows, means, covariances) in tables.items():
             seen = prediction.seen_from(frame)
-            if seen is None:                      # the skill needs an object the state does not have
-                likely[rows] = False
+            if seen is None:
+                yield frame, (rows, np.full(len(rows), np.inf), np.full(len(rows), -np.inf))
                 continue
             local, local_cov = seen
             offsets = manifold.log(means, np.broadcast_to(local, means.shape))
             factors = np.linalg.cholesky(covariances + local_cov)
             whitened = np.linalg.solve(factors, offsets[..., None])[..., 0]
-            likely[rows] &= np.sum(whitened ** 2, axis=-1) <= self._chi2[7]
-        cache[key] = table.components[likely]
-        return cache[key]
+            distances = np.sum(whitened ** 2, axis=-1)
+            log_dets = 2.0 * np.sum(np.log(np.diagonal(factors, axis1=-2, axis2=-1)), axis=-1)
+            yield frame, (rows, distances, -0.5 * (distances + log_dets + means.shape[-1] * np.log(2 * np.pi)))
 
     def _goal_terms(self, prediction: _Prediction, goal: Goal) -> float | None:
         """``Σ_o log N(x*_o | μ̂_o, Σ̂_o + Σ_tol)`` if every object goal (and the robot goal) is likely, else None."""
