@@ -39,10 +39,10 @@ class LaggingRobot:
 
     def track(self, reference: Reference) -> TrackResult:
         reached = [self.robot]
-        for target in reference.poses[1:]:
+        for target in reference.states[1:]:
             self.robot = manifold.exp(self.robot, self.gain * manifold.log(self.robot, target))
             reached.append(self.robot)
-        return TrackResult(poses=np.array(reached))
+        return TrackResult(states=np.array(reached))
 
 
 def main() -> None:
@@ -62,11 +62,11 @@ def main() -> None:
                       path=arguments.out / "reproduction.png")
 
     result = ss.execute(ss.Task.compose([grasp]), LaggingRobot(state), goal=goal)
-    planned = np.concatenate([step.reference.poses for step in result.steps])
-    executed = np.concatenate([step.result.poses for step in result.steps])
+    planned = np.concatenate([step.reference.states for step in result.steps])
+    executed = np.concatenate([step.result.states for step in result.steps])
     # skill boundaries from the references' lengths (with replanning the plan's own segments would shift)
-    stops = np.cumsum([len(step.reference.poses) for step in result.steps])
-    segments = [(step.skill, stop - len(step.reference.poses), stop) for step, stop in zip(result.steps, stops)]
+    stops = np.cumsum([len(step.reference.states) for step in result.steps])
+    segments = [(step.skill, stop - len(step.reference.states), stop) for step, stop in zip(result.steps, stops)]
     plot_tracking(planned, executed, grasp.dt, path=arguments.out / "tracking.png", segments=segments,
                   title=f"'{grasp.name}' on a lagging robot: planned vs executed")
     print(f"wrote skill.png, reproduction.png, tracking.png to {arguments.out}/")

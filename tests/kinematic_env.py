@@ -50,14 +50,14 @@ class KinematicEnvironment:
 
     def track(self, reference: Reference) -> TrackResult:
         """Follow every reference pose exactly; held objects move rigidly with the tool."""
-        achieved = np.empty_like(reference.poses)
-        for t, pose in enumerate(reference.poses):
+        achieved = np.empty_like(reference.states)
+        for t, pose in enumerate(reference.states):
             self._step(pose)
             achieved[t] = self.robot
         self.n_tracked += 1
         if self.n_tracked in self.disturbances:
             self.disturbances[self.n_tracked](self)
-        return TrackResult(poses=achieved)
+        return TrackResult(states=achieved)
 
     def move(self, name: str, offset: np.ndarray) -> None:
         """Translate object ``name`` by ``offset (3,)`` in the world (a disturbance)."""

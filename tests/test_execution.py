@@ -45,8 +45,8 @@ def test_the_task_succeeds_with_the_grasp_the_goal_asks_for(task, label, seed):
     assert np.linalg.norm(grip[:3] - instance.grasp[:3]) < 0.005
     assert [step.skill for step in result.steps] == ["grasp", "place"]
     for step, segment in zip(result.steps, result.plan.segments):
-        assert step.reference.poses.shape == (segment.n_steps, 8) and step.reference.dt == 0.02
-        np.testing.assert_allclose(step.reference.poses[0], step.state.robot, atol=1e-12)   # LQT from the observation
+        assert step.reference.states.shape == (segment.n_steps, 8) and step.reference.dt == 0.02
+        np.testing.assert_allclose(step.reference.states[0], step.state.robot, atol=1e-12)   # LQT from the observation
         np.testing.assert_array_equal(step.segment.original, segment.original)
         assert step.position_error.max() < 1e-12 and step.orientation_error.max() < 1e-6   # the world follows exactly
         assert set(step.timings) == {"observe", "gaussians", "lqt", "track"}
@@ -99,9 +99,9 @@ def test_execution_is_deterministic_and_passes_lqt_options(task):
     first = ss.execute(task, KinematicEnvironment(state), goal)
     second = ss.execute(task, KinematicEnvironment(state), goal)
     for a, b in zip(first.steps, second.steps):
-        np.testing.assert_array_equal(a.reference.poses, b.reference.poses)
+        np.testing.assert_array_equal(a.reference.states, b.reference.states)
     stiff = ss.execute(task, KinematicEnvironment(state), goal, tracking=ss.TrackingOptions(control_weight=1e-2))
-    assert not np.array_equal(stiff.steps[0].reference.poses, first.steps[0].reference.poses)
+    assert not np.array_equal(stiff.steps[0].reference.states, first.steps[0].reference.states)
 
 
 def test_a_plan_that_stops_before_the_last_skill_is_not_executed(task):
@@ -117,7 +117,7 @@ def test_an_environment_reporting_the_wrong_number_of_states_is_named(task):
     class Short(KinematicEnvironment):
         def track(self, reference):
             result = super().track(reference)
-            return ss.TrackResult(poses=result.poses[:-1])
+            return ss.TrackResult(states=result.states[:-1])
 
     state = pp.random_situation(np.random.default_rng(26))
     with pytest.raises(InvalidInput, match="Short.track: reported .* robot states for a reference of"):

@@ -128,7 +128,7 @@ def test_reproduction_figure(learned, loaded, demos, situation, tmp_path):
     labels = {axes.get_label() for axes in figure.axes}
     assert {"x", "y", "z", "rx", "ry", "rz", "angle", "gripper"} <= labels
     x = _axes(figure, "x")
-    np.testing.assert_allclose(x.lines[-1].get_ydata(), reproduction.poses[:, 0])   # the reference, on top
+    np.testing.assert_allclose(x.lines[-1].get_ydata(), reproduction.states[:, 0])   # the reference, on top
     # per segment of s*: one μ ± σ band (a fill) and one shaded span (a rectangle)
     assert len(x.collections) == len(x.patches) == len(reproduction.segments)
     loaded_reproduction = loaded.reproduce(state, goal=goal)
@@ -145,7 +145,7 @@ def test_a_reproduction_of_another_skill_is_refused(learned, situation):
 
 def test_tracking_figure(learned, situation, tmp_path):
     state, goal = situation
-    planned = learned.reproduce(state, goal=goal).poses
+    planned = learned.reproduce(state, goal=goal).states
     executed = planned.copy()
     executed[:, 0] += 0.002                                  # 2 mm off in x
     segments = [("grasp", 0, 60), ("lift", 60, len(planned))]
@@ -161,7 +161,7 @@ def test_tracking_figure(learned, situation, tmp_path):
         plot.plot_tracking(planned, executed, learned.dt, segments=[("grasp", 0, 60), ("lift", 60, 10_000)])
     with pytest.raises(InvalidInput, match="dt"):
         plot.plot_tracking(planned, executed, 0.0)
-    with pytest.raises(InvalidInput, match="executed_poses"):
+    with pytest.raises(InvalidInput, match="executed_states"):
         plot.plot_tracking(planned, executed[:, :7], learned.dt)
 
 

@@ -32,11 +32,11 @@ def test_reproduction_reaches_the_relative_goal_for_new_object_poses(reach):
         cap, start = synthetic.random_object_pose(rng), synthetic.random_start_state(rng)
         goal = _goal(cap, synthetic.TOP)
         rep = reach.reproduce(ss.State(start, {"cap": cap}), goal=goal)
-        assert rep.poses.shape == (reach.model.mean_length, 8)
-        assert np.linalg.norm(rep.poses[-1, :3] - goal[:3]) < 0.01
-        assert manifold.orientation_angle(rep.poses[-1, :7], goal[:7]) < 0.05
-        np.testing.assert_allclose(rep.poses[0], start, atol=1e-12)
-        np.testing.assert_allclose(np.linalg.norm(rep.poses[:, 3:7], axis=1), 1.0, atol=1e-12)
+        assert rep.states.shape == (reach.model.mean_length, 8)
+        assert np.linalg.norm(rep.states[-1, :3] - goal[:3]) < 0.01
+        assert manifold.orientation_angle(rep.states[-1, :7], goal[:7]) < 0.05
+        np.testing.assert_allclose(rep.states[0], start, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(rep.states[:, 3:7], axis=1), 1.0, atol=1e-12)
         assert rep.components[-1] in reach.model.final_components
         assert np.all(np.diff(rep.components) >= 0)  # a left-right chain is followed in order
 
@@ -50,8 +50,8 @@ def test_the_goal_selects_the_matching_branch(two_way):
         goal = _goal(cap, instance)
         rep = two_way.reproduce(ss.State(start, {"cap": cap}), goal=goal)
         finals.setdefault(instance.name, set()).add(int(rep.components[-1]))
-        assert np.linalg.norm(rep.poses[-1, :3] - goal[:3]) < 0.01
-        assert manifold.orientation_angle(rep.poses[-1, :7], goal[:7]) < 0.05
+        assert np.linalg.norm(rep.states[-1, :3] - goal[:3]) < 0.01
+        assert manifold.orientation_angle(rep.states[-1, :7], goal[:7]) < 0.05
     assert len(finals["top"]) == len(finals["side"]) == 1
     assert finals["top"] != finals["side"]
 
@@ -69,7 +69,7 @@ def test_same_seed_same_model_and_plan():
     first = ss.Skill.learn("g", demos, ["cap"], 6, seed=4, branches=2)
     second = ss.Skill.learn("g", demos, ["cap"], 6, seed=4, branches=2)
     state = ss.State(synthetic.random_start_state(np.random.default_rng(0)), {"cap": demos[0].objects["cap"][0]})
-    np.testing.assert_array_equal(first.reproduce(state).poses, second.reproduce(state).poses)
+    np.testing.assert_array_equal(first.reproduce(state).states, second.reproduce(state).states)
 
 
 def test_skill_file_round_trip_is_exact(two_way, tmp_path):
@@ -82,7 +82,7 @@ def test_skill_file_round_trip_is_exact(two_way, tmp_path):
     assert loaded.model.provenance == two_way.model.provenance
     assert loaded.info == two_way.info
     state = ss.State(synthetic.random_start_state(np.random.default_rng(1)), {"cap": synthetic.random_object_pose(np.random.default_rng(2))})
-    np.testing.assert_array_equal(loaded.reproduce(state).poses, two_way.reproduce(state).poses)
+    np.testing.assert_array_equal(loaded.reproduce(state).states, two_way.reproduce(state).states)
 
 
 def test_bad_skill_files_are_refused(two_way, tmp_path):
@@ -159,11 +159,11 @@ def test_baxter_leave_one_out_reproduction():
         test = demos[held]
         state = ss.State(test.robot[0], {"valve": test.objects["valve"][0], "target": test.objects["target"][0]})
         rep = skill.reproduce(state, goal=test.robot[-1], horizon=test.n_samples)
-        pairs = _dtw_pairs(rep.poses[:, :3], test.robot[:, :3])
-        aligned_position.append(np.linalg.norm(rep.poses[pairs[:, 0], :3] - test.robot[pairs[:, 1], :3], axis=1).mean())
-        aligned_rotation.append(manifold.orientation_angle(rep.poses[pairs[:, 0], :7], test.robot[pairs[:, 1], :7]).mean())
-        indexed_position.append(np.linalg.norm(rep.poses[:, :3] - test.robot[:, :3], axis=1).mean())
-        valve_miss.append(np.linalg.norm(rep.poses[:, :3] - test.objects["valve"][0, :3], axis=1).min())
+        pairs = _dtw_pairs(rep.states[:, :3], test.robot[:, :3])
+        aligned_position.append(np.linalg.norm(rep.states[pairs[:, 0], :3] - test.robot[pairs[:, 1], :3], axis=1).mean())
+        aligned_rotation.append(manifold.orientation_angle(rep.states[pairs[:, 0], :7], test.robot[pairs[:, 1], :7]).mean())
+        indexed_position.append(np.linalg.norm(rep.states[:, :3] - test.robot[:, :3], axis=1).mean())
+        valve_miss.append(np.linalg.norm(rep.states[:, :3] - test.objects["valve"][0, :3], axis=1).min())
     print(f"LOO: DTW {np.mean(aligned_position):.4f} m / {np.mean(aligned_rotation):.3f} rad, "
           f"indexed {np.mean(indexed_position):.4f} m, valve miss {np.mean(valve_miss):.4f} m")
     assert np.mean(aligned_position) < 0.08

@@ -1,7 +1,7 @@
 """Executing a task (the paper's Alg. 2, math.md §14) on any robot or simulator through :class:`Environment`.
 
     result = execute(task, env, goal=goal_robot_state)
-    result.steps[h].reference.poses      # (n_h, 8) what skill h asked the robot to follow
+    result.steps[h].reference.states      # (n_h, 8) what skill h asked the robot to follow
     result.steps[h].position_error       # (n_h,) how well it did, metres
 
 1. Observe the initial system state x_1 and plan once over the composed model (:meth:`Task.plan`): s*
@@ -45,14 +45,14 @@ class Reference:
     """A reference trajectory for the robot's controller.
 
     Attributes:
-        poses: ``(T, 8)`` robot states ``[x, y, z, qw, qx, qy, qz, g]`` to reach at ``t·dt`` (``poses[0]`` is
+        states: ``(T, 8)`` robot states ``[x, y, z, qw, qx, qy, qz, g]`` to reach at ``t·dt`` (``states[0]`` is
             the state the skill starts from); ``g`` is the desired finger opening in metres.
         velocities: ``(T, 7)`` tangent velocities of the reference (m/s, S³-rad/s, m/s), left-trivialized.
         dt: sampling period in seconds.
         skill: name of the skill; position: its index in the task.
     """
 
-    poses: np.ndarray
+    states: np.ndarray
     velocities: np.ndarray
     dt: float
     skill: str
@@ -64,11 +64,11 @@ class TrackResult:
     """What an environment reports after tracking a :class:`Reference` to its end.
 
     Attributes:
-        poses: ``(T, 8)`` robot states measured at the reference's sample instants.
+        states: ``(T, 8)`` robot states measured at the reference's sample instants.
         info: anything else the environment wants to report (contacts, controller diagnostics, ...).
     """
 
-    poses: np.ndarray
+    states: np.ndarray
     info: Mapping[str, Any] = field(default_factory=dict)
 
 
@@ -214,21 +214,21 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         tic = time.perf_counter()
         solution = lqt.track(means, covariances, start, dt=skill.dt, options=tracking)
         step_timings["lqt"] = time.perf_counter() - tic
-        reference = Reference(poses=solution.poses, velocities=solution.velocities, dt=skill.dt, skill=skill.name,
+        reference = Reference(states=solution.states, velocities=solution.velocities, dt=skill.dt, skill=skill.name,
                               position=position)
         tic = time.perf_counter()
         result = env.track(reference)
         step_timings["track"] = time.perf_counter() - tic
-        reached = validation.robot_states(result.poses, f"{type(env).__name__}.track(...).poses", ndim=2)
-        if reached.shape != reference.poses.shape:
+        reached = validation.robot_states(result.states, f"{type(env).__name__}.track(...).states", ndim=2)
+        if reached.shape != reference.states.shape:
             raise InvalidInput(f"{type(env).__name__}.track: reported {reached.shape[0]} robot states for a reference "
-                               f"of {reference.poses.shape[0]} samples (skill '{skill.name}')")
-        believed = reference.poses[-1]
+                               f"of {reference.states.shape[0]} samples (skill '{skill.name}')")
+        believed = reference.states[-1]
         steps.append(SkillExecution(
             position=position, skill=skill.name, state=state, segment=segment, means=means, covariances=covariances,
             deviation=deviation, replanned=replanned, reference=reference, tracking=solution, result=result,
-            position_error=np.linalg.norm(reached[:, :3] - reference.poses[:, :3], axis=1),
-            orientation_error=manifold.orientation_angle(reached[:, :7], reference.poses[:, :7]),
+            position_error=np.linalg.norm(reached[:, :3] - reference.states[:, :3], axis=1),
+            orientation_error=manifold.orientation_angle(reached[:, :7], reference.states[:, :7]),
             timings=step_timings))
     final_state = env.observe()
     timings["total"] = time.perf_counter() - clock

@@ -312,7 +312,7 @@ def reproduction_timings(record: SkillRecord) -> dict:
         start = time.perf_counter()
         lqt.track(reproduction.means, reproduction.covariances, state.robot, dt=record.skill.dt)
         control = time.perf_counter() - start
-        rows.append((len(reproduction.poses), max(total - control, 0.0), control,
+        rows.append((len(reproduction.states), max(total - control, 0.0), control,
                      record.label_of_final(int(reproduction.components[-1])) == label))
     rows_array = np.array(rows, dtype=float)
     return {"T": int(record.skill.model.mean_length), "s_star": float(np.median(rows_array[:, 1])),
@@ -380,8 +380,8 @@ class JudgedEnvironment:
         start = {o: self.env.cell.object_pose(o) for o in ("cap", "peg")}
         result = self.env.track(reference, settle=SETTLE)
         verdict = skill_succeeded(self.env.cell, name, instance, start)
-        self.references.append(reference.poses)
-        self.executed.append(result.poses)
+        self.references.append(reference.states)
+        self.executed.append(result.states)
         self.verdicts.append({"skill": name, "instance": instance, "success": bool(verdict), "reason": verdict.reason,
                               "max_position_error": float(result.info["max_error"])})
         return result

@@ -2,7 +2,7 @@
 
     grasp = Skill.learn("grasp", demos, frames=["cap"], n_components=28, seed=0, branches=4)
     rep = grasp.reproduce(State(robot, {"cap": cap_pose}), goal=goal_robot_state)
-    rep.poses          # (T, 8) smooth reference for the impedance controller
+    rep.states          # (T, 8) smooth reference for the impedance controller
     grasp.save("grasp.skill"); Skill.load("grasp.skill")
 
 Reproduction (paper §V-A, math.md §13): frames from the observed state → global Gaussians (eq. (1)) →
@@ -41,7 +41,7 @@ class Reproduction:
     Attributes:
         components: ``(T,)`` s*, the component at every step.
         segments: s* run-length encoded: ``(component, start, stop)`` with ``stop`` exclusive.
-        poses: ``(T, 8)`` reference robot states; velocities: ``(T, 7)`` tangent velocities.
+        states: ``(T, 8)`` reference robot states; velocities: ``(T, 7)`` tangent velocities.
         means, covariances: ``(T, 8)``, ``(T, 7, 7)`` the tracked global Gaussians of s*.
         log_likelihood: log-probability of s* with the first and last observations (eq. (3)).
         tracking: the full :class:`skillseq.planning.lqt.LQTResult` (controls, gains).
@@ -49,7 +49,7 @@ class Reproduction:
 
     components: np.ndarray
     segments: list[Segment]
-    poses: np.ndarray
+    states: np.ndarray
     velocities: np.ndarray
     means: np.ndarray
     covariances: np.ndarray
@@ -143,7 +143,7 @@ class Skill:
         """
         plan = self.plan(state, goal, horizon, restrict_final)
         result = lqt.track(plan.means, plan.covariances, state.robot, dt=self.dt, options=tracking)
-        return Reproduction(components=plan.path, segments=plan.segments, poses=result.poses,
+        return Reproduction(components=plan.path, segments=plan.segments, states=result.states,
                             velocities=result.velocities, means=plan.means, covariances=plan.covariances,
                             log_likelihood=plan.log_likelihood, tracking=result)
 

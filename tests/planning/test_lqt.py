@@ -101,10 +101,10 @@ def test_euclidean_riccati_one_pass_equals_batch(rng, b_mode):
     riccati = lqt.track(means, covariances, start, velocity, options=dataclasses.replace(options, max_passes=1))
     batch = lqt.track_batch(means, covariances, start, velocity, options=options)
     np.testing.assert_allclose(riccati.controls, batch.controls, rtol=0, atol=1e-8)
-    np.testing.assert_allclose(riccati.poses, batch.poses, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(riccati.states, batch.states, rtol=0, atol=1e-10)
     np.testing.assert_allclose(riccati.velocities, batch.tangent_states[:, 7:], rtol=0, atol=1e-10)
     assert riccati.cost == pytest.approx(batch.cost, rel=1e-10)
-    np.testing.assert_array_equal(riccati.poses[:, 3:7], np.tile([1.0, 0, 0, 0], (30, 1)))
+    np.testing.assert_array_equal(riccati.states[:, 3:7], np.tile([1.0, 0, 0, 0], (30, 1)))
     # The problem is linear, so iterating cannot change the solution.
     iterated = lqt.track(means, covariances, start, velocity, options=options)
     assert iterated.converged
@@ -196,11 +196,11 @@ def test_single_static_target_is_reached_and_quaternions_stay_unit():
     covariance = block_covariance(np.random.default_rng(3))
     result = lqt.track(np.tile(target, (n_steps, 1)), np.tile(covariance, (n_steps, 1, 1)), start)
     assert result.converged
-    error = manifold.log(target, result.poses[-1])
+    error = manifold.log(target, result.states[-1])
     assert np.linalg.norm(error[:3]) < 1e-4
     assert np.linalg.norm(error[3:6]) < 1e-4
     assert abs(error[6]) < 1e-4
-    np.testing.assert_allclose(np.linalg.norm(result.poses[:, 3:7], axis=1), 1.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(result.states[:, 3:7], axis=1), 1.0, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("control_weight", [1e-3, lqt.DEFAULT_CONTROL_WEIGHT])
@@ -222,7 +222,7 @@ def test_iteration_converges_on_three_targets_with_large_rotations(rng, control_
     assert history[-1] < history[0]
     # The reported cost is J of the returned reference.
     recomputed = problem_module.cost(problem_module.tracking_problem(means, covariances, start, None, DT, lqt.TrackingOptions(control_weight, 0.0, "paper")),
-                           result.poses, result.velocities, result.controls)
+                           result.states, result.velocities, result.controls)
     assert result.cost == pytest.approx(recomputed, rel=1e-12)
 
 
@@ -236,9 +236,9 @@ def test_target_almost_half_a_turn_away_is_reached_without_spinning(angle):
     covariance = np.diag([1e-4] * 3 + [2.5e-5] * 3 + [1e-6])
     result = lqt.track(np.tile(target, (150, 1)), np.tile(covariance, (150, 1, 1)), start)
     assert result.converged
-    assert manifold.orientation_angle(target, result.poses[-1]) < 1e-6
+    assert manifold.orientation_angle(target, result.states[-1]) < 1e-6
     assert np.abs(result.velocities[:, 3:6]).max() < 12.0  # S³-rad/s; the spinning solution exceeds 14
-    remaining = manifold.orientation_angle(target, result.poses)
+    remaining = manifold.orientation_angle(target, result.states)
     assert remaining[30:].max() < 0.1  # arrives within 0.6 s and stays (a small overshoot only)
 
 
@@ -276,7 +276,7 @@ def test_outputs_satisfy_the_manifold_dynamics(rng, b_mode):
     means, covariances, start = three_targets(rng, 80)
     velocity = np.concatenate([rng.normal(scale=0.05, size=3), rng.normal(scale=0.3, size=3), [0.0]])
     result = lqt.track(means, covariances, start, start_velocity=velocity, options=lqt.TrackingOptions(b_mode=b_mode))
-    x, v, u = result.poses, result.velocities, result.controls
+    x, v, u = result.states, result.velocities, result.controls
     b1 = 0.0 if b_mode == "paper" else 0.5 * DT**2
     assert x.shape == (80, 8) and v.shape == (80, 7) and u.shape == (79, 7)
     assert result.feedback_gains.shape == (79, 7, 14) and result.feedforward.shape == (79, 7)
@@ -340,7 +340,7 @@ def test_exact_b_mode_differs_slightly_from_the_paper_mode(rng):
     paper = lqt.track(means, covariances, start)
     exact = lqt.track(means, covariances, start, options=lqt.TrackingOptions(b_mode="exact"))
     assert paper.converged and exact.converged
-    difference = np.abs(exact.poses[:, :3] - paper.poses[:, :3]).max()
+    difference = np.abs(exact.states[:, :3] - paper.states[:, :3]).max()
     assert 0 < difference < 5e-3  # ½Δt² u is a 0.2 mm term per step at 1 m/s²
 
 
@@ -354,7 +354,7 @@ def test_default_reference_is_smooth_and_reaches_the_last_component(rng):
     assert acceleration.max() < 5.0          # m/s²
     assert angular_acceleration.max() < 5.0  # S³-rad/s²
     assert jerk.max() < 200.0                # m/s³
-    error = manifold.log(means[-1], result.poses[-1])
+    error = manifold.log(means[-1], result.states[-1])
     assert np.linalg.norm(error[:3]) < 0.005   # half the 1 cm std of the last component
     assert np.linalg.norm(error[3:6]) < 0.025  # half its 0.05 S³-rad std
     # The placeholder r = 1e-3 of math.md §12 snaps to each component: much larger accelerations.
@@ -379,7 +379,7 @@ def test_quaternion_signs_of_the_inputs_do_not_matter(rng):
     a = lqt.track(means, covariances, start)
     b = lqt.track(flipped_means, covariances, flipped_start)
     np.testing.assert_allclose(b.controls, a.controls, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(np.abs(np.sum(a.poses[:, 3:7] * b.poses[:, 3:7], axis=1)), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.sum(a.states[:, 3:7] * b.states[:, 3:7], axis=1)), 1.0, atol=1e-12)
 
 
 def test_one_and_two_step_horizons(rng):
@@ -387,12 +387,12 @@ def test_one_and_two_step_horizons(rng):
     start = robot_state([0.1, 0.2, 0.3])
     target = robot_state([0.2, 0.2, 0.3])
     one = lqt.track(target[None], covariance[None], start)
-    assert one.poses.shape == (1, 8) and one.controls.shape == (0, 7) and one.feedback_gains.shape == (0, 7, 14)
-    np.testing.assert_array_equal(one.poses[0], start)
+    assert one.states.shape == (1, 8) and one.controls.shape == (0, 7) and one.feedback_gains.shape == (0, 7, 14)
+    np.testing.assert_array_equal(one.states[0], start)
     two = lqt.track(np.tile(target, (2, 1)), np.tile(covariance, (2, 1, 1)), start)
     assert two.controls.shape == (1, 7)
     # With B = [0; Δt I] the second pose only depends on the start velocity (zero here).
-    np.testing.assert_allclose(two.poses[1], start, atol=1e-15)
+    np.testing.assert_allclose(two.states[1], start, atol=1e-15)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -411,9 +411,9 @@ def _assert_equivariant(frame, means, covariances, start, velocity, options=lqt.
     jacobian = frames.tangent_jacobian(frame)
     assert moved.n_passes == base.n_passes
     assert moved.cost == pytest.approx(base.cost, rel=1e-9)
-    expected = frames.to_world(frame, base.poses)
-    np.testing.assert_allclose(moved.poses[:, :3], expected[:, :3], rtol=0, atol=1e-8)
-    same_orientation = np.abs(np.sum(moved.poses[:, 3:7] * expected[:, 3:7], axis=1))
+    expected = frames.to_world(frame, base.states)
+    np.testing.assert_allclose(moved.states[:, :3], expected[:, :3], rtol=0, atol=1e-8)
+    same_orientation = np.abs(np.sum(moved.states[:, 3:7] * expected[:, 3:7], axis=1))
     np.testing.assert_allclose(same_orientation, 1.0, rtol=0, atol=1e-12)
     np.testing.assert_allclose(moved.velocities, base.velocities @ jacobian.T, rtol=0, atol=1e-8)
     np.testing.assert_allclose(moved.controls, base.controls @ jacobian.T, rtol=0, atol=1e-7)
@@ -440,7 +440,7 @@ def test_property_frame_equivariance_and_unit_quaternions(frame, weight, b_mode)
                         lqt.TrackingOptions(control_weight=weight, b_mode=b_mode))
     moved = lqt.track(*_act(frame, means, covariances, start, np.zeros(7))[:3],
                       options=lqt.TrackingOptions(control_weight=weight))
-    np.testing.assert_allclose(np.linalg.norm(moved.poses[:, 3:7], axis=1), 1.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(moved.states[:, 3:7], axis=1), 1.0, rtol=0, atol=1e-12)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -74,7 +74,7 @@ def test_skill_task_and_decode_plan_through_the_same_path(grasp):
     reproduction = skill.reproduce(state, goal, horizon=90)
     np.testing.assert_array_equal(reproduction.components, plan.path)
     tracked = lqt.track(plan.means, plan.covariances, state.robot, dt=skill.dt)
-    np.testing.assert_array_equal(reproduction.poses, tracked.poses)
+    np.testing.assert_array_equal(reproduction.states, tracked.states)
     task_plan = ss.Task.compose([skill]).plan(state, goal, horizon=90)
     np.testing.assert_array_equal(task_plan.path, plan.path)
     assert task_plan.log_likelihood == plan.log_likelihood
@@ -95,8 +95,8 @@ def test_tracking_options_reach_the_lqt(grasp):
     np.testing.assert_array_equal(stiff.components, default.components)
     expected = lqt.track(default.means, default.covariances, state.robot, dt=skill.dt,
                          options=ss.TrackingOptions(control_weight=1e-3))
-    np.testing.assert_array_equal(stiff.poses, expected.poses)
-    assert not np.array_equal(stiff.poses, default.poses)
+    np.testing.assert_array_equal(stiff.states, expected.states)
+    assert not np.array_equal(stiff.states, default.states)
 
 
 @pytest.mark.parametrize("horizon", [0, -3, 2.5, True])

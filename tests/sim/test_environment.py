@@ -17,15 +17,15 @@ def test_sim_environment_implements_the_execution_protocol():
     start = env.cell.robot_state()
     poses = np.repeat(start[None], 10, axis=0)
     poses[:, 2] += np.linspace(0.0, 0.03, 10)          # 3 cm up in 0.2 s
-    result = env.track(Reference(poses=poses, velocities=np.zeros((10, 7)), dt=0.02, skill="lift", position=0))
-    assert isinstance(result, TrackResult) and result.poses.shape == (10, 8)
-    np.testing.assert_allclose(result.poses[0], start, atol=1e-9)   # the first record is the state before moving
+    result = env.track(Reference(states=poses, velocities=np.zeros((10, 7)), dt=0.02, skill="lift", position=0))
+    assert isinstance(result, TrackResult) and result.states.shape == (10, 8)
+    np.testing.assert_allclose(result.states[0], start, atol=1e-9)   # the first record is the state before moving
     info = result.info
     assert info["objects"]["cap"].shape == (10, 7) and info["contacts"]["peg"].shape == (10, 2)
     assert info["errors"].shape == (10,) and info["max_error"] < 0.01
     assert not info["contacts"]["cap"].any()
     # a bare array is tracked the same way
-    assert env.track(np.repeat(env.cell.robot_state()[None], 3, axis=0)).poses.shape == (3, 8)
+    assert env.track(np.repeat(env.cell.robot_state()[None], 3, axis=0)).states.shape == (3, 8)
 
 
 def test_observe_returns_state_with_noisy_objects():

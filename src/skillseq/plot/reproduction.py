@@ -64,7 +64,7 @@ def plot_reproduction(skill: Skill, reproduction: Reproduction, demonstrations: 
         raise InvalidInput(f"reproduction: uses component {components.max()}, but skill '{skill.name}' has only "
                            f"{skill.model.n_components}")
     colors = component_colors(skill.model.n_components)
-    final = reproduction.poses[-1]
+    final = reproduction.states[-1]
     demonstrations = list(demonstrations or [])
     if state is not None:
         frame_pose = state.frame_poses([frame])[frame]
@@ -82,10 +82,10 @@ def plot_reproduction(skill: Skill, reproduction: Reproduction, demonstrations: 
     panels["angle"] = figure.add_subplot(grid[2, :3], label="angle")
     panels["gripper"] = figure.add_subplot(grid[2, 3:], label="gripper")
 
-    reference = _panel_values(reproduction.poses, final)
+    reference = _panel_values(reproduction.states, final)
     means = _panel_values(reproduction.means, final)
     sigmas = _panel_sigmas(reproduction.means, reproduction.covariances, final)
-    time = np.arange(len(reproduction.poses)) * skill.dt
+    time = np.arange(len(reproduction.states)) * skill.dt
     demo_values = [_panel_values(robot, final) for robot in demo_states]
     # demonstrations of the branch the reproduction took (same final component) stand out from the others
     same_branch = [skill.decode(demo)[-1] == components[-1] for demo in demonstrations]

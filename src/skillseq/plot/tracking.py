@@ -16,7 +16,7 @@ from skillseq.errors import InvalidInput
 from skillseq.geometry import manifold
 from skillseq.plot.style import DPI, EXECUTED_COLOR, FIGURE_SIZE, REFERENCE_COLOR, save_figure
 
-def plot_tracking(planned_poses: np.ndarray, executed_poses: np.ndarray, dt: float, path: str | Path | None = None,
+def plot_tracking(planned_states: np.ndarray, executed_states: np.ndarray, dt: float, path: str | Path | None = None,
                   segments: Sequence | None = None, title: str = "") -> Figure:
     """Planned versus executed trajectory over time, per axis, with the skill boundaries.
 
@@ -26,8 +26,8 @@ def plot_tracking(planned_poses: np.ndarray, executed_poses: np.ndarray, dt: flo
     alternating grey and named at the top.
 
     Args:
-        planned_poses: ``(T, 8)`` reference robot states (e.g. the skills' references, concatenated).
-        executed_poses: ``(T', 8)`` measured robot states at the same instants (usually T' = T).
+        planned_states: ``(T, 8)`` reference robot states (e.g. the skills' references, concatenated).
+        executed_states: ``(T', 8)`` measured robot states at the same instants (usually T' = T).
         dt: sampling period in seconds.
         path: where to save the figure.
         segments: optional ``(name, start, stop)`` per skill (steps, ``stop`` exclusive), or objects with
@@ -37,10 +37,10 @@ def plot_tracking(planned_poses: np.ndarray, executed_poses: np.ndarray, dt: flo
         The figure. Axes labels: ``"x"``, ``"y"``, ``"z"``, ``"position error"``, ``"orientation error"``,
         ``"gripper"``.
     Raises:
-        InvalidInput: poses that are not robot states, a non-positive dt, a segment outside 0..T.
+        InvalidInput: states that are not robot states, a non-positive dt, a segment outside 0..T.
     """
-    planned = validation.robot_states(planned_poses, "planned_poses", ndim=2)
-    executed = validation.robot_states(executed_poses, "executed_poses", ndim=2)
+    planned = validation.robot_states(planned_states, "planned_states", ndim=2)
+    executed = validation.robot_states(executed_states, "executed_states", ndim=2)
     if not (np.isfinite(dt) and dt > 0):
         raise InvalidInput(f"dt: must be a positive number of seconds, got {dt}")
     boundaries = _checked_segments(segments, max(len(planned), len(executed)))

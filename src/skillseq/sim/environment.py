@@ -74,12 +74,12 @@ class SimEnvironment:
         """Follow ``reference`` with the impedance controller until its end (then hold it ``settle`` s).
 
         Args:
-            reference: a :class:`skillseq.execution.Reference` (its ``poses`` (T, 8) and ``dt`` are used) or a
+            reference: a :class:`skillseq.execution.Reference` (its ``states`` (T, 8) and ``dt`` are used) or a
                 bare array (T, 8) of robot states sampled every ``dt`` s.
             dt: sampling period of a bare array (ignored for a ``Reference``).
-            settle: seconds to hold the last sample after the reference (not recorded in ``poses``).
+            settle: seconds to hold the last sample after the reference (not recorded in ``states``).
         Returns:
-            ``TrackResult`` with ``poses`` (T, 8) the measured robot states at the reference instants (the
+            ``TrackResult`` with ``states`` (T, 8) the measured robot states at the reference instants (the
             first is the state before moving) and ``info``: ``objects`` {'cap', 'peg'}: (T, 7) true object
             poses at those instants, ``errors`` (T,) TCP position errors ‖p_ref − p‖ in m, ``max_error`` (m),
             ``contacts`` {'cap', 'peg'}: (T, 2) bool finger contacts (left, right), ``final_robot`` (8,) the
@@ -89,20 +89,20 @@ class SimEnvironment:
                 current TCP (a planner bug, not something to lunge at).
         """
         if isinstance(reference, Reference):
-            poses, dt = np.asarray(reference.poses, dtype=float), float(reference.dt)
+            states, dt = np.asarray(reference.states, dtype=float), float(reference.dt)
         else:
-            poses = np.asarray(reference, dtype=float)
-        if poses.ndim != 2 or poses.shape[1] != 8 or len(poses) < 1:
-            raise ValueError(f"reference must have shape (T, 8), got {poses.shape}")
-        if not np.all(np.isfinite(poses)):
+            states = np.asarray(reference, dtype=float)
+        if states.ndim != 2 or states.shape[1] != 8 or len(states) < 1:
+            raise ValueError(f"reference must have shape (T, 8), got {states.shape}")
+        if not np.all(np.isfinite(states)):
             raise ValueError("reference holds non-finite values")
-        jump = float(np.linalg.norm(poses[0, :3] - self.cell.tcp_pose()[:3]))
+        jump = float(np.linalg.norm(states[0, :3] - self.cell.tcp_pose()[:3]))
         if jump > MAX_START_JUMP:
             raise ValueError(f"reference starts {jump * 100:.1f} cm from the TCP (limit {MAX_START_JUMP * 100:.0f} cm)")
-        log = track(self.cell, self.controller, poses, dt, hook=self.hook, settle=settle)
+        log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle)
         info = {"objects": log.objects, "errors": log.errors, "max_error": float(log.errors.max()),
                 "contacts": log.contacts, "final_robot": log.final_robot, "dt": dt}
-        return TrackResult(poses=log.robot, info=info)
+        return TrackResult(states=log.robot, info=info)
 
     def success(self, task: str) -> Verdict:
         """Task-1 ('task1') or Task-2 ('task2') success on the physical state."""

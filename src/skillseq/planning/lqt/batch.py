@@ -23,13 +23,13 @@ class BatchLQTResult:
     Attributes:
         controls: ``(T−1, 7)`` optimal ``u_t`` in ``T_{x_1}``.
         tangent_states: ``(T, 14)`` ``z_t = [Log_{x_1}(x_t); v_t]`` predicted by the linear model in ``T_{x_1}``.
-        poses: ``(T, 8)`` ``Exp_{x_1}`` of the predicted position errors (exact only in Euclidean cases).
+        states: ``(T, 8)`` ``Exp_{x_1}`` of the predicted position errors (exact only in Euclidean cases).
         cost: the quadratic cost of the linear problem in ``T_{x_1}`` at the optimum.
     """
 
     controls: np.ndarray
     tangent_states: np.ndarray
-    poses: np.ndarray
+    states: np.ndarray
     cost: float
 
 
@@ -79,7 +79,7 @@ def track_batch(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
         controls = cho_solve(cho_factor(hessian, lower=True), gradient)
     except np.linalg.LinAlgError as exc:  # pragma: no cover - R ≻ 0 keeps the Hessian SPD
         raise NumericalError(f"track_batch: condensed Hessian is not positive definite ({exc})") from None
-    states = free + np.einsum("tin,n->ti", s_u, controls)
-    cost = quadratic_cost(states, targets, weights) + problem.control_weight * float(controls @ controls)
-    poses = manifold.exp(problem.start, states[:, :DIM])
-    return BatchLQTResult(controls.reshape(n_steps - 1, DIM), states, poses, float(cost))
+    tangent_states = free + np.einsum("tin,n->ti", s_u, controls)
+    cost = quadratic_cost(tangent_states, targets, weights) + problem.control_weight * float(controls @ controls)
+    states = manifold.exp(problem.start, tangent_states[:, :DIM])
+    return BatchLQTResult(controls.reshape(n_steps - 1, DIM), tangent_states, states, float(cost))

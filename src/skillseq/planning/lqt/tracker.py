@@ -1,7 +1,7 @@
 """The LQT solver: Riccati passes iterated along a nominal trajectory, each rolled out on the manifold.
 
     result = track(means, covariances, start, dt=0.02, options=TrackingOptions())
-    result.poses        # (T, 8) the reference robot states x_1 … x_T
+    result.states        # (T, 8) the reference robot states x_1 … x_T
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ class LQTResult:
     """Solution of :func:`track`.
 
     Attributes:
-        poses: ``(T, 8)`` reference robot states ``x_1 … x_T`` (unit quaternions); ``poses[0]`` is the start.
-        velocities: ``(T, 7)`` ``v_t`` in the tangent space of ``poses[t]``.
-        controls: ``(T−1, 7)`` accelerations ``u_t`` in the tangent space of ``poses[t]``.
+        states: ``(T, 8)`` reference robot states ``x_1 … x_T`` (unit quaternions); ``states[0]`` is the start.
+        velocities: ``(T, 7)`` ``v_t`` in the tangent space of ``states[t]``.
+        controls: ``(T−1, 7)`` accelerations ``u_t`` in the tangent space of ``states[t]``.
         feedback_gains: ``(T−1, 7, 14)`` ``K_t`` of the affine feedback law
             ``u = Γ_{x̂_t→x}(−K_t z + k_t)``, ``z = [Log_{x̂_t}(x); Γ_{x→x̂_t} v]`` about the reference
-            ``x̂_t = poses[t]`` (Riccati gains of the last accepted pass).
+            ``x̂_t = states[t]`` (Riccati gains of the last accepted pass).
         feedforward: ``(T−1, 7)`` ``k_t`` of that law, chosen so that the reference itself is reproduced
             exactly: ``controls[t] = −K_t [0; velocities[t]] + k_t``. It differs from the Riccati
             feed-forward only by ``K_t`` times the last nominal change (≤ ``tol`` when converged).
@@ -39,7 +39,7 @@ class LQTResult:
         nominal_change: ``max_t ‖Log_{x̄_t}(x_t)‖`` of the last pass run (metres and S³-rad mixed).
     """
 
-    poses: np.ndarray
+    states: np.ndarray
     velocities: np.ndarray
     controls: np.ndarray
     feedback_gains: np.ndarray
@@ -98,8 +98,8 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
         # Pass 1 has no previous rollout to fall back on; later passes backtrack on J (see STEP_SIZES).
         for step in STEP_SIZES if best is not None else (1.0,):
             trial = gains if step == 1.0 else riccati.damped(gains, best[1], best[2], step)
-            poses, velocities, controls, change = rollout(problem, nominal, trial)
-            trial_cost = cost(problem, poses, velocities, controls)
+            states, velocities, controls, change = rollout(problem, nominal, trial)
+            trial_cost = cost(problem, states, velocities, controls)
             if step == 1.0:
                 full_change = change
             if best is None or trial_cost <= lowest_cost * (1.0 + COST_RTOL):
@@ -111,29 +111,29 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
             converged = full_change < options.tol
             change = full_change
             break
-        best, best_cost = (poses, velocities, controls, trial), trial_cost
+        best, best_cost = (states, velocities, controls, trial), trial_cost
         lowest_cost = min(lowest_cost, trial_cost)
         history.append(trial_cost)
         if step == 1.0 and change < options.tol:
             converged = True
             break
-        nominal = poses
+        nominal = states
     assert best is not None
-    poses, velocities, controls, gains = best
+    states, velocities, controls, gains = best
     feedback = np.ascontiguousarray(gains[:, :, :STATE_DIM])
     # Feed-forward about the returned reference: z = [0; v_t] must reproduce controls[t].
     feedforward = controls + np.einsum("tij,tj->ti", feedback[:, :, DIM:], velocities[:-1])
-    return LQTResult(poses=poses, velocities=velocities, controls=controls, feedback_gains=feedback,
+    return LQTResult(states=states, velocities=velocities, controls=controls, feedback_gains=feedback,
                      feedforward=feedforward, cost=float(best_cost), n_passes=n_passes,
                      converged=bool(converged), cost_history=np.array(history), nominal_change=change)
 
 
 def _trivial_result(problem: Problem) -> LQTResult:
     """T = 1: nothing to control; the reference is the start."""
-    poses = problem.start[None].copy()
+    states = problem.start[None].copy()
     velocities = problem.start_velocity[None].copy()
-    start_cost = cost(problem, poses, velocities, np.zeros((0, DIM)))
-    return LQTResult(poses=poses, velocities=velocities, controls=np.zeros((0, DIM)),
+    start_cost = cost(problem, states, velocities, np.zeros((0, DIM)))
+    return LQTResult(states=states, velocities=velocities, controls=np.zeros((0, DIM)),
                      feedback_gains=np.zeros((0, DIM, STATE_DIM)), feedforward=np.zeros((0, DIM)),
                      cost=float(start_cost), n_passes=0, converged=True, cost_history=np.array([start_cost]),
                      nominal_change=0.0)
