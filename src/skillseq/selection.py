@@ -503,7 +503,7 @@ class SkillLibrary:
         path = keep[result.path]
         final = int(path[-1])
         robot_goal = goal.robot if goal.robot is not None else node.live[final].robot
-        return Candidate(names=node.names, score=float(result.score), task=node.task,
+        return Candidate(names=node.names, score=float(result.log_likelihood), task=node.task,
                          goal_log_likelihood=float(reached[final]), final_component=final,
                          robot_goal=np.array(robot_goal, dtype=float), path=path)
 

@@ -42,28 +42,28 @@ def test_far_tails_stay_finite():
 
 @given(hnp.arrays(float, st.integers(1, 6), elements=st.floats(0.5, 80.0)),
        st.floats(0.1, 20.0), st.integers(1, 300))
-def test_check_14_every_row_is_a_pmf(dur_mu, sigma_scale, horizon):
-    dur_sigma = np.linspace(0.5, 1.5, dur_mu.size) * sigma_scale
-    log_pmf = duration_log_pmf(dur_mu, dur_sigma, horizon)
-    assert log_pmf.shape == (dur_mu.size, max_duration(dur_mu, dur_sigma, horizon))
+def test_check_14_every_row_is_a_pmf(duration_mean, sigma_scale, horizon):
+    duration_std = np.linspace(0.5, 1.5, duration_mean.size) * sigma_scale
+    log_pmf = duration_log_pmf(duration_mean, duration_std, horizon)
+    assert log_pmf.shape == (duration_mean.size, max_duration(duration_mean, duration_std, horizon))
     assert log_pmf.shape[1] <= horizon
     assert np.all(np.isfinite(log_pmf)) and np.all(log_pmf <= 1e-12)
     np.testing.assert_allclose(np.exp(log_pmf).sum(axis=1), 1.0, atol=1e-12)
 
 
-@pytest.mark.parametrize("dur_mu, dur_sigma, horizon, message", [
-    (np.array([3.0]), np.array([0.0]), 10, "^dur_sigma: standard deviations must be > 0"),
-    (np.array([3.0, np.nan]), np.array([1.0, 1.0]), 10, "^dur_mu: non-finite value nan at component 1"),
-    (np.array([3.0, 2.0]), np.array([1.0]), 10, r"^dur_sigma: expected the shape of dur_mu \(2,\)"),
-    (np.zeros((2, 2)), np.ones((2, 2)), 10, r"^dur_mu: expected shape \(K,\)"),
-    (np.array([]), np.array([]), 10, r"^dur_mu: expected shape \(K,\)"),
+@pytest.mark.parametrize("duration_mean, duration_std, horizon, message", [
+    (np.array([3.0]), np.array([0.0]), 10, "^duration_std: entries must be > 0, got 0.0 at index 0"),
+    (np.array([3.0, np.nan]), np.array([1.0, 1.0]), 10, r"^duration_mean: non-finite value nan at index \(1,\)"),
+    (np.array([3.0, 2.0]), np.array([1.0]), 10, r"^duration_std: expected shape \(K,\) with K = 2"),
+    (np.zeros((2, 2)), np.ones((2, 2)), 10, r"^duration_mean: expected 1 axes"),
+    (np.array([]), np.array([]), 10, r"^duration_mean: expected shape \(K,\) with K >= 1"),
     (np.array([3.0]), np.array([1.0]), 0, "^horizon: expected a positive integer"),
     (np.array([3.0]), np.array([1.0]), 2.5, "^horizon: expected a positive integer"),
     (np.array([3.0]), np.array([1.0]), True, "^horizon: expected a positive integer"),
 ])
-def test_invalid_inputs_are_rejected_naming_the_argument(dur_mu, dur_sigma, horizon, message):
+def test_invalid_inputs_are_rejected_naming_the_argument(duration_mean, duration_std, horizon, message):
     with pytest.raises(InvalidInput, match=message):
-        duration_log_pmf(dur_mu, dur_sigma, horizon)
+        duration_log_pmf(duration_mean, duration_std, horizon)
 
 
 def test_numpy_integer_horizon_is_accepted():

@@ -494,8 +494,8 @@ def test_bad_inputs_raise_clear_errors(arguments, message):
     (dict(control_weight=-1.0), r"control_weight: expected a finite number > 0"),
     (dict(terminal_velocity_weight=-1.0), r"terminal_velocity_weight: expected a finite number ≥ 0"),
     (dict(b_mode="euler"), r"b_mode: expected one of"),
-    (dict(max_passes=0), r"max_passes: expected an integer ≥ 1"),
-    (dict(max_passes=2.5), r"max_passes: expected an integer ≥ 1"),
+    (dict(max_passes=0), r"max_passes: expected a positive integer"),
+    (dict(max_passes=2.5), r"max_passes: expected a positive integer"),
     (dict(tol=0.0), r"tol: expected a finite number > 0"),
 ])
 def test_bad_options_raise_clear_errors(options, message):

@@ -103,5 +103,5 @@ def test_tracking_options_reach_the_lqt(grasp):
 def test_bad_horizons_are_refused(grasp, horizon):
     skill, demos = grasp
     state = demos[0].state_at(0)
-    with pytest.raises(InvalidInput, match="horizon: must be at least 1 step"):
+    with pytest.raises(InvalidInput, match="horizon: expected a positive integer number of time steps"):
         skill.plan(state, horizon=horizon)

@@ -121,7 +121,7 @@ def assert_matches_brute_force(model, restrict_final):
             hsmm_viterbi(*model, restrict_final=restrict_final)
         return
     result = hsmm_viterbi(*model, restrict_final=restrict_final)
-    assert result.score == pytest.approx(best, abs=1e-9)
+    assert result.log_likelihood == pytest.approx(best, abs=1e-9)
     if second < best - 1e-9:                      # the optimum is unique: the path must be it
         np.testing.assert_array_equal(result.path, path)
 
@@ -154,7 +154,7 @@ def test_check_9a_equals_hmmlearn_categorical_hmm(seed):
     result = hsmm_viterbi(log(emission_prob.T), log(init), log(trans), np.zeros(n_components),
                           np.zeros((n_components, 1)), restrict_final=False)
     np.testing.assert_array_equal(result.path, expected_path)
-    assert result.score == pytest.approx(expected_score, abs=1e-9)
+    assert result.log_likelihood == pytest.approx(expected_score, abs=1e-9)
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -170,7 +170,7 @@ def test_check_9a_equals_hmmlearn_on_a_log_likelihood_table(seed):
     result = hsmm_viterbi(log_emission, log(init), log(trans), np.zeros(n_components), np.zeros((n_components, 1)),
                           restrict_final=False)
     np.testing.assert_array_equal(result.path, expected_path)
-    assert result.score == pytest.approx(expected_score, abs=1e-9)
+    assert result.log_likelihood == pytest.approx(expected_score, abs=1e-9)
 
 
 @pytest.mark.parametrize("restrict_final", [False, True])
@@ -186,7 +186,7 @@ def test_check_9a_equals_hand_written_hmm_viterbi(seed, restrict_final):
     result = hsmm_viterbi(log_emission, log(init), log(trans), log_exit, np.zeros((n_components, 1)),
                           restrict_final=restrict_final)
     np.testing.assert_array_equal(result.path, expected_path)
-    assert result.score == pytest.approx(expected_score, abs=1e-9)
+    assert result.log_likelihood == pytest.approx(expected_score, abs=1e-9)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -223,7 +223,7 @@ def test_check_9c_chain_without_emissions():
     result = hsmm_viterbi(np.zeros((5, 2)), log([1, 0]), log([[0, 1], [0, 0]]), log([0, 1]), log_duration)
     np.testing.assert_array_equal(result.path, [0, 0, 0, 1, 1])
     assert result.segments == [(0, 0, 3), (1, 3, 5)]
-    assert result.score == pytest.approx(log_duration[0, 2] + log_duration[1, 1], abs=1e-12)
+    assert result.log_likelihood == pytest.approx(log_duration[0, 2] + log_duration[1, 1], abs=1e-12)
 
 
 def two_branch_model(n_steps):
@@ -250,8 +250,8 @@ def test_check_9d_final_observation_selects_the_less_likely_branch():
 
 def test_missing_observations_give_modal_durations_in_the_middle():
     """Emissions only at t = 0 and T − 1: the chain spends its most probable duration in each state."""
-    dur_mu, n_steps = np.array([4.0, 6.0, 5.0]), 15
-    log_duration = duration_log_pmf(dur_mu, np.full(3, 1.0), n_steps)
+    duration_mean, n_steps = np.array([4.0, 6.0, 5.0]), 15
+    log_duration = duration_log_pmf(duration_mean, np.full(3, 1.0), n_steps)
     log_emission = np.zeros((n_steps, 3))
     log_emission[0] = [0.0, -20.0, -20.0]
     log_emission[-1] = [-20.0, -20.0, 0.0]
@@ -273,7 +273,7 @@ def test_single_step_horizon_uses_both_observations_in_one_row():
     result = hsmm_viterbi(log_emission, log([0.5, 0.5, 0.0]), np.full((3, 3), NEG_INF), log([1.0, 0.1, 1.0]),
                           np.zeros((3, 1)))
     assert result.segments == [(0, 0, 1)]                   # -1 + 0 beats -0.5 + log 0.1
-    assert result.score == pytest.approx(np.log(0.5) - 1.0, abs=1e-12)
+    assert result.log_likelihood == pytest.approx(np.log(0.5) - 1.0, abs=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -327,7 +327,7 @@ def test_diagonal_of_the_transition_table_is_ignored():
     np.fill_diagonal(model[2], 0.0)                           # a_jj = 1 must not let j follow itself
     result = hsmm_viterbi(*model)
     np.testing.assert_array_equal(result.path, reference.path)
-    assert result.score == reference.score
+    assert result.log_likelihood == reference.log_likelihood
     assert all(a.component != b.component for a, b in zip(result.segments, result.segments[1:]))
 
 
@@ -343,7 +343,7 @@ def test_edge_list_and_dense_predecessor_max_agree(sparsity):
             try:
                 result = viterbi_module._decode(log_emission, log_init, log_trans, log_exit, log_duration, True,
                                                 edge_list)
-                outcomes.append((result.score, result.path.tolist()))
+                outcomes.append((result.log_likelihood, result.path.tolist()))
             except InfeasibleHorizon:
                 outcomes.append("infeasible")
         assert outcomes[0] == outcomes[1]
@@ -355,7 +355,7 @@ def test_ties_go_to_the_lowest_index_and_the_shortest_duration():
     log_duration = np.full((2, 3), np.log(1 / 3))
     result = hsmm_viterbi(np.zeros((4, 2)), log([0.5, 0.5]), log([[0, 1], [1, 0]]), log([1, 1]), log_duration)
     assert result.segments == [(1, 0, 3), (0, 3, 4)]
-    assert result.score == pytest.approx(np.log(0.5) + 2 * np.log(1 / 3), abs=1e-12)
+    assert result.log_likelihood == pytest.approx(np.log(0.5) + 2 * np.log(1 / 3), abs=1e-12)
 
 
 def test_result_is_immutable_and_segments_compare_as_tuples():
@@ -366,7 +366,7 @@ def test_result_is_immutable_and_segments_compare_as_tuples():
     with pytest.raises(ValueError):
         result.path[0] = 1
     with pytest.raises(dataclasses.FrozenInstanceError):
-        result.score = 0.0  # type: ignore[misc]
+        result.log_likelihood = 0.0  # type: ignore[misc]
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -464,11 +464,11 @@ def test_property_score_is_the_log_probability_of_the_returned_path(parameters, 
     assert all(1 <= s.stop - s.start <= log_duration.shape[1] for s in segments)
     np.testing.assert_array_equal(result.path, np.concatenate([[s.component] * (s.stop - s.start) for s in segments]))
     recomputed = path_log_probability(segments, *model, restrict_final)
-    assert result.score == pytest.approx(recomputed, abs=1e-9)
+    assert result.log_likelihood == pytest.approx(recomputed, abs=1e-9)
     if restrict_final:
         assert np.isfinite(log_exit[result.path[-1]])
         unrestricted = hsmm_viterbi(*model, restrict_final=False)
-        assert unrestricted.score >= result.score - log_exit[result.path[-1]] - 1e-9
+        assert unrestricted.log_likelihood >= result.log_likelihood - log_exit[result.path[-1]] - 1e-9
 
 
 @settings(max_examples=60, deadline=None)
@@ -490,6 +490,6 @@ def test_property_a_common_emission_offset_shifts_the_score_only(parameters, row
     shifted_emission[row] += offset                           # log b_j(t) + c for every j: same posterior
     shifted = (shifted_emission,) + model[1:]
     result = hsmm_viterbi(*shifted)
-    assert result.score == pytest.approx(reference.score + offset, abs=1e-9)
+    assert result.log_likelihood == pytest.approx(reference.log_likelihood + offset, abs=1e-9)
     # the old optimum is still optimal (the new path may differ only within rounding of a tie)
-    assert path_log_probability(reference.segments, *shifted, True) == pytest.approx(result.score, abs=1e-9)
+    assert path_log_probability(reference.segments, *shifted, True) == pytest.approx(result.log_likelihood, abs=1e-9)

@@ -8,71 +8,43 @@ d = 1..D_max and renormalized there, it becomes a proper pmf, which is what the 
 from __future__ import annotations
 
 import math
-import operator
 
 import numpy as np
 
+from skillseq import validation
 from skillseq.errors import InvalidInput
 
 #: D_max covers μ + this many standard deviations (math.md §6.6).
 DURATION_SUPPORT_SIGMAS = 4.0
 
 
-def _checked_horizon(horizon: object) -> int:
-    if isinstance(horizon, bool):
-        raise InvalidInput(f"horizon: expected a positive integer number of time steps, got {horizon!r}")
-    try:
-        steps = operator.index(horizon)
-    except TypeError:
-        raise InvalidInput(f"horizon: expected a positive integer number of time steps, got {horizon!r}") from None
-    if steps < 1:
-        raise InvalidInput(f"horizon: expected a positive integer number of time steps, got {steps}")
-    return steps
+def _checked(duration_mean: object, duration_std: object) -> tuple[np.ndarray, np.ndarray]:
+    mean = validation.as_array(duration_mean, "duration_mean", (), ndim=1)
+    if mean.shape[0] == 0:
+        raise InvalidInput(f"duration_mean: expected shape (K,) with K >= 1, got shape {mean.shape}")
+    return mean, validation.positive_vector(duration_std, "duration_std", len(mean))
 
 
-def _checked_duration_parameters(dur_mu: object, dur_sigma: object) -> tuple[np.ndarray, np.ndarray]:
-    arrays = []
-    for name, value in (("dur_mu", dur_mu), ("dur_sigma", dur_sigma)):
-        try:
-            array = np.array(value, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInput(f"{name}: cannot be read as a float array ({exc})") from None
-        if array.ndim != 1 or array.shape[0] == 0:
-            raise InvalidInput(f"{name}: expected shape (K,) with K >= 1, got shape {array.shape}")
-        bad = ~np.isfinite(array)
-        if bad.any():
-            index = int(np.flatnonzero(bad)[0])
-            raise InvalidInput(f"{name}: non-finite value {array[index]} at component {index}")
-        arrays.append(array)
-    mu, sigma = arrays
-    if mu.shape != sigma.shape:
-        raise InvalidInput(f"dur_sigma: expected the shape of dur_mu {mu.shape}, got shape {sigma.shape}")
-    if np.any(sigma <= 0.0):
-        index = int(np.flatnonzero(sigma <= 0.0)[0])
-        raise InvalidInput(f"dur_sigma: standard deviations must be > 0, got {sigma[index]} at component {index}")
-    return mu, sigma
-
-
-def max_duration(dur_mu: np.ndarray, dur_sigma: np.ndarray, horizon: int) -> int:
+def max_duration(duration_mean: np.ndarray, duration_std: np.ndarray, horizon: int) -> int:
     """Largest duration D_max the duration table keeps (math.md §6.6, used by eq. (3)).
 
     D_max = min(T, max_k ⌈μ_D,k + 4 σ_D,k⌉), and at least 1.
 
     Args:
-        dur_mu: (K,) mean durations μ_D in time steps.
-        dur_sigma: (K,) standard deviations σ_D in time steps, > 0.
+        duration_mean: (K,) mean durations μ_D in time steps.
+        duration_std: (K,) standard deviations σ_D in time steps, > 0.
         horizon: T, the number of time steps of the plan (>= 1); no segment can be longer.
     Returns:
         D_max as a Python int.
     """
-    mu, sigma = _checked_duration_parameters(dur_mu, dur_sigma)
-    steps = _checked_horizon(horizon)
+    mu, sigma = _checked(duration_mean, duration_std)
+    steps = validation.horizon(horizon)
     longest = math.ceil(float(np.max(mu + DURATION_SUPPORT_SIGMAS * sigma)))
     # a (meaningless) mean below 1 step would give a non-positive support; one step is the minimum
     return max(1, min(steps, longest))
 
 
-def duration_log_pmf(dur_mu: np.ndarray, dur_sigma: np.ndarray, horizon: int) -> np.ndarray:
+def duration_log_pmf(duration_mean: np.ndarray, duration_std: np.ndarray, horizon: int) -> np.ndarray:
     """Log pmf of every component's duration on d = 1..D_max (math.md §6.6; p_j(d) of eq. (3)).
 
     log p_k(d) = −½((d − μ_D,k)/σ_D,k)² − logsumexp_{d'=1..D_max}(−½((d' − μ_D,k)/σ_D,k)²),
@@ -81,13 +53,13 @@ def duration_log_pmf(dur_mu: np.ndarray, dur_sigma: np.ndarray, horizon: int) ->
     All entries are finite.
 
     Args:
-        dur_mu: (K,) mean durations μ_D in time steps.
-        dur_sigma: (K,) standard deviations σ_D in time steps, > 0.
+        duration_mean: (K,) mean durations μ_D in time steps.
+        duration_std: (K,) standard deviations σ_D in time steps, > 0.
         horizon: T, the number of time steps of the plan (>= 1).
     Returns:
         (K, D_max) array; column d − 1 holds log p_k(d).
     """
-    mu, sigma = _checked_duration_parameters(dur_mu, dur_sigma)
+    mu, sigma = _checked(duration_mean, duration_std)
     support = max_duration(mu, sigma, horizon)
     durations = np.arange(1, support + 1, dtype=float)
     exponent = -0.5 * ((durations[None, :] - mu[:, None]) / sigma[:, None]) ** 2  # (K, D_max)

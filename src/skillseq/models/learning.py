@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from skillseq import validation
 from skillseq.errors import InvalidInput, NotEnoughData
 from skillseq.models import hmm
 from skillseq.models.initialization import FEATURE_SCALINGS, kbins_labels, kmeans_labels, sample_features
@@ -75,17 +76,11 @@ class LearningOptions:
     feature_scaling: str = "column"
 
     def __post_init__(self) -> None:
-        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) \
-                or self.max_iterations < 1:
-            raise InvalidInput(f"max_iterations: expected an integer ≥ 1, got {self.max_iterations!r}")
-        if not (np.isfinite(self.tol) and self.tol >= 0):
-            raise InvalidInput(f"tol: expected a finite number ≥ 0, got {self.tol!r}")
-        regularization = np.array(self.regularization, dtype=float)
-        if regularization.shape != (7,) or not np.all(np.isfinite(regularization)) or np.any(regularization < 0):
-            raise InvalidInput(f"regularization: expected 7 finite variances ≥ 0, got {self.regularization!r}")
-        object.__setattr__(self, "regularization", regularization)
-        if not (np.isfinite(self.min_duration_std) and self.min_duration_std >= 0):
-            raise InvalidInput(f"min_duration_std: expected a finite number of steps ≥ 0, got {self.min_duration_std!r}")
+        object.__setattr__(self, "max_iterations", validation.positive_integer(self.max_iterations, "max_iterations"))
+        object.__setattr__(self, "tol", validation.positive_number(self.tol, "tol", allow_zero=True))
+        object.__setattr__(self, "regularization", validation.positive_vector(self.regularization, "regularization", 7))
+        object.__setattr__(self, "min_duration_std",
+                           validation.positive_number(self.min_duration_std, "min_duration_std", allow_zero=True))
         if self.feature_scaling not in FEATURE_SCALINGS:
             raise InvalidInput(f"feature_scaling: expected one of {list(FEATURE_SCALINGS)}, got {self.feature_scaling!r}")
 

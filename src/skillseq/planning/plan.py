@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from skillseq import validation
-from skillseq.errors import InvalidInput
 from skillseq.models.tphsmm import TPHSMM
 from skillseq.planning.viterbi import Segment, hsmm_viterbi
 from skillseq.stats import gaussian
@@ -56,8 +55,7 @@ def observation_log_emission(means: np.ndarray, covariances: np.ndarray, start: 
                              goal: np.ndarray | None, horizon: int) -> np.ndarray:
     """Emission table of eq. (3) with missing observations: ``(T, K)``, zero except the first row
     (``log N(ξ_1 | μ̂_k, Σ̂_k)``) and, with a goal, the last row (``log N(ξ_T | μ̂_k, Σ̂_k)``)."""
-    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-        raise InvalidInput(f"horizon: must be at least 1 step, got {horizon!r}")
+    horizon = validation.horizon(horizon)
     table = np.zeros((horizon, len(means)))
     start = validation.robot_states(start, "start", ndim=1)
     table[0] += gaussian.log_density_table(start[None], means, covariances)[0]
@@ -103,5 +101,5 @@ def _viterbi(model: TPHSMM, means: np.ndarray, covariances: np.ndarray, log_emis
     log_init, log_trans, log_exit = model.log_parameters()
     result = hsmm_viterbi(log_emission, log_init, log_trans, log_exit, model.duration_log_pmf(len(log_emission)),
                           restrict_final=restrict_final)
-    return ComponentPlan(path=result.path, segments=result.segments, log_likelihood=result.score,
+    return ComponentPlan(path=result.path, segments=result.segments, log_likelihood=result.log_likelihood,
                          means=means[result.path], covariances=covariances[result.path])

@@ -22,10 +22,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from skillseq import validation
 from skillseq.errors import InfeasibleHorizon, InvalidInput
-
-#: log-probabilities may exceed 0 by this much (rounding in log(Σ p) of normalized tables).
-LOG_PROBABILITY_TOLERANCE = 1e-9
 
 #: ψ_t uses the edge list unless the graph is both large and dense (more edges than this many and more
 #: than a third of K²); then the dense (K, K) max is faster. Measured with numpy 2.4 on one core
@@ -50,39 +48,13 @@ class ViterbiResult:
         path: (T,) int64, read-only; s*_t, the component active at sample t (0-based).
         segments: the run-length form of ``path`` in time order, as (component, start, stop) with
             ``stop`` exclusive; consecutive segments have different components.
-        score: log-probability of the path and the emissions (eq. (3) at T, with log ε of the last
+        log_likelihood: log-probability of the path and the emissions (eq. (3) at T, with log ε of the last
             component added when the final restriction is on).
     """
 
     path: np.ndarray
     segments: list[Segment]
-    score: float
-
-
-def _log_table(value: object, name: str, shape: tuple[int | None, ...], meaning: str,
-               log_probability: bool) -> np.ndarray:
-    """Float64 copy of ``value`` after checking its shape (None = any size ≥ 1) and its entries.
-
-    −inf (probability 0) is allowed everywhere; NaN and +inf are not. Tables of log-probabilities must
-    not exceed 0, which catches probabilities passed where their logarithm is expected.
-    """
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{name}: cannot be read as a float array ({exc})") from None
-    shape_text = "(" + ", ".join("?" if n is None else str(n) for n in shape) + ("," if len(shape) == 1 else "") + ")"
-    if array.ndim != len(shape) or any(
-            (n is None and m < 1) or (n is not None and m != n) for n, m in zip(shape, array.shape)):
-        raise InvalidInput(f"{name}: expected shape {shape_text} ({meaning}), got shape {array.shape}")
-    bad = np.isnan(array) | (array == np.inf)
-    if bad.any():
-        index = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise InvalidInput(f"{name}: {array[index]} at index {index}; entries must be finite or -inf")
-    if log_probability and array.size and np.max(array) > LOG_PROBABILITY_TOLERANCE:
-        index = tuple(int(i) for i in np.argwhere(array > LOG_PROBABILITY_TOLERANCE)[0])
-        raise InvalidInput(f"{name}: {array[index]} at index {index} is not a log-probability (must be <= 0); "
-                           "pass np.log of the probabilities")
-    return array
+    log_likelihood: float
 
 
 class _DensePredecessors:
@@ -208,7 +180,7 @@ def _decode(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.ndarra
         component, t = int((delta[start] + log_trans[:, component]).argmax()), start
     segments.reverse()
     path.flags.writeable = False
-    return ViterbiResult(path=path, segments=segments, score=score)
+    return ViterbiResult(path=path, segments=segments, log_likelihood=score)
 
 
 def hsmm_viterbi(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.ndarray, log_exit: np.ndarray,
@@ -233,20 +205,20 @@ def hsmm_viterbi(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.n
         log_trans: (K, K) log a_ij, −inf for absent edges; the diagonal is not used.
         log_exit: (K,) log ε_j, the log-probability that the sequence ends after a segment of j.
         log_duration: (K, D) log p_j(d) for d = 1..D (e.g. :func:`skillseq.models.durations.duration_log_pmf`).
-        restrict_final: end in a component with ε_j > 0 and add log ε_j to the score.
+        restrict_final: end in a component with ε_j > 0 and add log ε_j to the log-likelihood.
     Returns:
         :class:`ViterbiResult` with the (T,) path, its segments and its log-probability.
     Raises:
         InvalidInput: a wrong shape, a NaN or +inf, or a log-probability table with entries > 0.
         InfeasibleHorizon: every state sequence of length T has probability 0 (the message says why).
     """
-    emission = _log_table(log_emission, "log_emission", (None, None), "T time steps by K components", False)
+    emission = validation.log_table(log_emission, "log_emission", (None, None), "T time steps by K components", False)
     n_components = emission.shape[1]
-    init = _log_table(log_init, "log_init", (n_components,), f"K={n_components} from log_emission", True)
-    trans = _log_table(log_trans, "log_trans", (n_components, n_components),
+    init = validation.log_table(log_init, "log_init", (n_components,), f"K={n_components} from log_emission", True)
+    trans = validation.log_table(log_trans, "log_trans", (n_components, n_components),
                        f"K={n_components} from log_emission", True)
-    exit_ = _log_table(log_exit, "log_exit", (n_components,), f"K={n_components} from log_emission", True)
-    duration = _log_table(log_duration, "log_duration", (n_components, None),
+    exit_ = validation.log_table(log_exit, "log_exit", (n_components,), f"K={n_components} from log_emission", True)
+    duration = validation.log_table(log_duration, "log_duration", (n_components, None),
                           f"K={n_components} components by D >= 1 durations", True)
     np.fill_diagonal(trans, -np.inf)                  # our own copy; self-transitions are not edges here
     n_edges = int(np.isfinite(trans).sum())

@@ -123,7 +123,7 @@ def kl_gaussian(mean0: np.ndarray, cov0: np.ndarray, mean1: np.ndarray, cov1: np
     return np.maximum(kl, 0.0)
 
 
-def kl_manifold(mu0: np.ndarray, sigma0: np.ndarray, mu1: np.ndarray, sigma1: np.ndarray) -> np.ndarray:
+def kl_manifold(mean0: np.ndarray, cov0: np.ndarray, mean1: np.ndarray, cov1: np.ndarray) -> np.ndarray:
     """``KL_M(N(μ₀,Σ₀) ‖ N(μ₁,Σ₁))`` on R³×S³×Rᵐ in the tangent space at μ₀ (math.md §10 [decision]), batched.
 
     ``KL_M = KL(N(0, Σ₀) ‖ N(Log_{μ₀}(μ₁), Γ_{μ₁→μ₀} Σ₁ Γ_{μ₁→μ₀}ᵀ))``: the second Gaussian is moved into
@@ -133,26 +133,26 @@ def kl_manifold(mu0: np.ndarray, sigma0: np.ndarray, mu1: np.ndarray, sigma1: np
     (``Log_{f_X μ₀}(f_X μ₁) = A_X Log_{μ₀}(μ₁)``), Γ is unchanged and commutes with ``A_X``.
 
     Args:
-        mu0, mu1: points ``(..., 7+m)`` ``[x, y, z, qw, qx, qy, qz, e...]`` (robot states m = 1, poses m = 0).
-        sigma0, sigma1: tangent covariances ``(..., 6+m, 6+m)`` at μ₀ and μ₁. Leading axes broadcast.
+        mean0, mean1: points ``(..., 7+m)`` ``[x, y, z, qw, qx, qy, qz, e...]`` (robot states m = 1, poses m = 0).
+        cov0, cov1: tangent covariances ``(..., 6+m, 6+m)`` at μ₀ and μ₁. Leading axes broadcast.
     Returns:
         KL values ``(...)`` in nats.
     """
-    mu0 = np.asarray(mu0, dtype=float)
-    mu1 = np.asarray(mu1, dtype=float)
-    sigma0 = np.asarray(sigma0, dtype=float)
-    sigma1 = np.asarray(sigma1, dtype=float)
-    if mu0.shape[-1:] == () or mu0.shape[-1] < 7:
-        raise InvalidInput(f"kl_manifold: points of R3 x S3 x R^m have at least 7 entries, got shape {mu0.shape}")
-    d = manifold.tangent_dim(mu0.shape[-1])
-    if mu1.shape[-1] != mu0.shape[-1] or sigma0.shape[-2:] != (d, d) or sigma1.shape[-2:] != (d, d):
-        raise InvalidInput(f"kl_manifold: inconsistent shapes mu0 {mu0.shape}, sigma0 {sigma0.shape}, "
-                           f"mu1 {mu1.shape}, sigma1 {sigma1.shape} (points of size D need (D-1)x(D-1) "
+    mean0 = np.asarray(mean0, dtype=float)
+    mean1 = np.asarray(mean1, dtype=float)
+    cov0 = np.asarray(cov0, dtype=float)
+    cov1 = np.asarray(cov1, dtype=float)
+    if mean0.shape[-1:] == () or mean0.shape[-1] < 7:
+        raise InvalidInput(f"kl_manifold: points of R3 x S3 x R^m have at least 7 entries, got shape {mean0.shape}")
+    d = manifold.tangent_dim(mean0.shape[-1])
+    if mean1.shape[-1] != mean0.shape[-1] or cov0.shape[-2:] != (d, d) or cov1.shape[-2:] != (d, d):
+        raise InvalidInput(f"kl_manifold: inconsistent shapes mean0 {mean0.shape}, cov0 {cov0.shape}, "
+                           f"mean1 {mean1.shape}, cov1 {cov1.shape} (points of size D need (D-1)x(D-1) "
                            f"covariances)")
-    offset, sigma1_at_mu0 = gaussian.seen_from(mu0, mu1, sigma1)
+    offset, cov1_at_mean0 = gaussian.seen_from(mean0, mean1, cov1)
     # Transport is orthogonal, but rounding breaks exact symmetry; symmetrize (math.md §3).
-    sigma1_at_mu0 = 0.5 * (sigma1_at_mu0 + np.swapaxes(sigma1_at_mu0, -1, -2))
-    return kl_gaussian(np.zeros_like(offset), sigma0, offset, sigma1_at_mu0)
+    cov1_at_mean0 = 0.5 * (cov1_at_mean0 + np.swapaxes(cov1_at_mean0, -1, -2))
+    return kl_gaussian(np.zeros_like(offset), cov0, offset, cov1_at_mean0)
 
 
 def pairwise_kl(means0: np.ndarray, covs0: np.ndarray, means1: np.ndarray, covs1: np.ndarray) -> np.ndarray:

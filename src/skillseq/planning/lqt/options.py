@@ -7,11 +7,11 @@ left-trivialized (body) tangent coordinates of the current point.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from skillseq import validation
 from skillseq.errors import InvalidInput
 
 DIM = 7
@@ -55,18 +55,6 @@ B_MODES = ("paper", "exact")
 """``"paper"``: ``B = [0; Δt I]`` as printed; ``"exact"``: ``B = [½Δt² I; Δt I]``."""
 
 
-def positive(value: object, name: str, allow_zero: bool = False) -> float:
-    """``value`` as a finite float ``> 0`` (``≥ 0`` with ``allow_zero``), else :class:`InvalidInput` naming it."""
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise InvalidInput(f"{name}: expected a real number, got {value!r}") from None
-    if not math.isfinite(number) or number < 0 or (number == 0 and not allow_zero):
-        bound = "≥ 0" if allow_zero else "> 0"
-        raise InvalidInput(f"{name}: expected a finite number {bound}, got {value!r}")
-    return number
-
-
 @dataclass(frozen=True)
 class TrackingOptions:
     """How :func:`skillseq.planning.lqt.track` weighs tracking against effort, and how long it iterates.
@@ -86,12 +74,10 @@ class TrackingOptions:
     tol: float = DEFAULT_TOL
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "control_weight", positive(self.control_weight, "control_weight"))
+        object.__setattr__(self, "control_weight", validation.positive_number(self.control_weight, "control_weight"))
         object.__setattr__(self, "terminal_velocity_weight",
-                           positive(self.terminal_velocity_weight, "terminal_velocity_weight", allow_zero=True))
+                           validation.positive_number(self.terminal_velocity_weight, "terminal_velocity_weight", allow_zero=True))
         if self.b_mode not in B_MODES:
             raise InvalidInput(f"b_mode: expected one of {B_MODES}, got {self.b_mode!r}")
-        if isinstance(self.max_passes, bool) or not isinstance(self.max_passes, (int, np.integer)) \
-                or self.max_passes < 1:
-            raise InvalidInput(f"max_passes: expected an integer ≥ 1, got {self.max_passes!r}")
-        object.__setattr__(self, "tol", positive(self.tol, "tol"))
+        object.__setattr__(self, "max_passes", validation.positive_integer(self.max_passes, "max_passes"))
+        object.__setattr__(self, "tol", validation.positive_number(self.tol, "tol"))

@@ -18,7 +18,7 @@ import numpy as np
 from skillseq import validation
 from skillseq.errors import InvalidInput
 from skillseq.geometry import manifold
-from skillseq.planning.lqt.options import DIM, STATE_DIM, TrackingOptions, positive
+from skillseq.planning.lqt.options import DIM, STATE_DIM, TrackingOptions
 
 S3 = manifold.TANGENT_ORIENTATION
 
@@ -71,7 +71,7 @@ def tracking_problem(means: object, covariances: object, start: object, start_ve
         velocity = validation.as_array(start_velocity, "start_velocity", (DIM,), ndim=1)
     if not isinstance(options, TrackingOptions):
         raise InvalidInput(f"options: expected a skillseq.planning.lqt.TrackingOptions, got {type(options).__name__}")
-    h = positive(dt, "dt")
+    h = validation.positive_number(dt, "dt")
     return Problem(means=means, precisions=precisions(covariances), start=start, start_velocity=velocity, dt=h,
                    control_weight=options.control_weight, terminal_velocity_weight=options.terminal_velocity_weight,
                    b1=0.0 if options.b_mode == "paper" else 0.5 * h * h)
