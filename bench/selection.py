@@ -62,8 +62,11 @@ def main() -> None:
     parser.add_argument("skills", type=Path)
     parser.add_argument("--states", type=int, default=200)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--ablation-states", type=int, default=60,
+                        help="states for the run without the empty-hand rule (free_gripper=None)")
     arguments = parser.parse_args()
-    library = ss.SkillLibrary([ss.Skill.load(arguments.skills / f"{name}.skill") for name in SKILL_NAMES])
+    skills = [ss.Skill.load(arguments.skills / f"{name}.skill") for name in SKILL_NAMES]
+    library = ss.SkillLibrary(skills)
     cell = Cell()
     rows, seconds, counts = [], [], Counter()
     for seed in range(arguments.states):
@@ -107,6 +110,17 @@ def main() -> None:
     for row in rows:
         if not row["agree"]:
             print("disagrees:", row)
+    # ablation: every precondition tested as a held one (the pose in every frame), no empty-hand rule
+    strict = ss.SkillLibrary(skills, ss.SelectionOptions(free_gripper=None))
+    outcomes = Counter()
+    for seed in range(arguments.ablation_states):
+        state, cap_state, defective = observed_state(seed, cell)
+        selection = strict.select(state, task_goal("task2" if defective else "task1"), max_length=4)
+        outcomes[(cap_state.value, "Task-2" if defective else "Task-1",
+                  "·".join(selection[0].names) if len(selection) else "none")] += 1
+    summary["ablation_free_gripper_none"] = {" ".join(key): value for key, value in sorted(outcomes.items())}
+    print(f"without the empty-hand rule ({arguments.ablation_states} states): "
+          + "; ".join(f"{' '.join(key)}: {value}" for key, value in sorted(outcomes.items())))
     if arguments.json:
         arguments.json.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
 

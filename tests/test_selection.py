@@ -168,7 +168,8 @@ def test_cli_select_prints_the_ranked_candidates(tmp_path, capsys) -> None:
     state_file = _write(tmp_path / "state.json", {"robot": state.robot.tolist(),
                                                   "objects": {k: v.tolist() for k, v in state.objects.items()}})
     goal_file = _write(tmp_path / "goal.json", plate_goal(state).to_record())
-    assert main(["select", str(grasp), str(place), "--state", state_file, "--goal", goal_file, "--max-length", "3"]) == 0
+    assert main(["select", str(grasp), str(place), "--state", state_file, "--goal", goal_file,
+                 "--max-length", "3"]) == 0
     out = capsys.readouterr().out
     assert "| 1 | grasp place |" in out
     # no candidate within one skill: one error line, status 2

@@ -286,6 +286,8 @@ def _run(arguments: argparse.Namespace) -> int:
     state = f"{record.cap_state} {'defective' if record.defective else 'good'} cap"
     print(f"{record.sequence} from seed {record.seed} ({state}): {'success' if record.success else 'failure'} "
           f"— {record.reason}")
+    print(f"selected {' '.join(record.selected or []) or 'no sequence'} in {1e3 * record.selection_seconds:.0f} ms "
+          f"(the rule: {' '.join(record.rule or [])})")
     print("| skill | instance | planned branch | success | reason |")
     print("|---|---|---|---|---|")
     for verdict in record.skills:

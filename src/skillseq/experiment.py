@@ -15,8 +15,13 @@ Steps, each with a progress bar:
    start of a demonstration of every instance; and, unless ``quick``, one reproduction of every instance in
    the cell from a fresh precondition state, judged by the skill's success predicate.
 5. **Execution trials** (Alg. 2) of the four sequences a1, a1', a2, a2' from seeded random initial states
-   never used for demonstrations, with perception noise on; the sequence is chosen from the inspected cap
-   state; success is the task predicate, and the first skill whose predicate failed is the failure cause.
+   never used for demonstrations, with perception noise on; the sequence is selected from the learned skills,
+   the observed state and the inspection's goal (:func:`select_task_sequence`, :mod:`skillseq.selection`),
+   with the rule :func:`skillseq.sim.tasks.sequence_for` as the check: a trial whose selection differs is
+   recorded and not executed (the cell's skill predicates are indexed by the rule's instances), except in a
+   ``quick`` run, whose two demonstrations per instance leave the condition models too narrow to select
+   (docs/selection.md) and which then executes the rule's sequence; success is the task predicate, and the
+   first skill whose predicate failed is the failure cause.
    Trials run in ``workers`` processes.
 6. **Report** folder: tables (markdown and JSON), a Fig.-3-style figure per skill, planned versus executed
    trajectory of one run per sequence, a video of one Task-1 and one Task-2 execution.
@@ -55,6 +60,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from multiprocessing import get_context
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -69,6 +75,7 @@ from skillseq.models.conditions import learn_conditions
 from skillseq.models.learning import LearningOptions
 from skillseq.planning import lqt
 from skillseq.planning.cascade import CascadeOptions
+from skillseq.selection import SkillLibrary
 from skillseq.skill import Skill
 from skillseq.state import GLOBAL_FRAME, State
 from skillseq.task import Task
@@ -223,6 +230,9 @@ class TrialRecord:
     sim_seconds: float
     trajectory: dict | None = None
     video: str | None = None
+    selected: list[str] | None = None
+    rule: list[str] | None = None
+    selection_seconds: float | None = None
 
 
 @dataclass
@@ -394,6 +404,39 @@ def trial_seeds(seed: int, count: int, excluded: set[int], salt: int) -> list[in
     return [int(s) for s in candidates if int(s) not in excluded][:count]
 
 
+PEG_PREPARATION = ("pick", "insert")
+"""Task-1's first skills, taken as given (not selected): insert's frames {r, g} give it no effect model of the
+peg, so no model predicts the peg in the station (docs/selection.md)."""
+
+
+@lru_cache(maxsize=2)
+def _library(skill_files: tuple[str, ...]) -> SkillLibrary:
+    """The skill library of a report, loaded once per worker process (its composed prefixes are cached)."""
+    return SkillLibrary([Skill.load(path) for path in skill_files])
+
+
+def select_task_sequence(library: SkillLibrary, state: State, defective: bool) -> tuple[str | None, tuple[str, ...]]:
+    """The task logic with sequence selection: the inspection's goal (Task-1: the cap on the peg, Task-2: the
+    cap in the container, :func:`skillseq.sim.tasks.task_goal`) → the best candidate of
+    :func:`skillseq.select_sequence` from the observed state (Task-1: after :data:`PEG_PREPARATION`).
+
+    Returns the key of :data:`SEQUENCES` whose skills the selection chose (None if none matches) and the
+    selected skill names (empty if no sequence reaches the goal)."""
+    from skillseq.sim.tasks import task_goal
+
+    selection = library.select(state, task_goal("task2" if defective else "task1"))
+    if not len(selection):
+        return None, ()
+    names = (() if defective else PEG_PREPARATION) + selection[0].names
+    key = next((key for key, parts in SEQUENCES.items()
+                if tuple(name for part in parts for name in part.split("·")) == names), None)
+    return key, names
+
+
+class SelectionMismatch(Exception):
+    """The selected sequence is not the rule's (the trial is then not executed)."""
+
+
 def _trial_job(job: dict) -> TrialRecord:
     """One trial (worker): sample an initial state, inspect, execute the sub-sequences with Alg. 2, judge."""
     from skillseq.sim import skills as sim_skills
@@ -422,15 +465,21 @@ def _trial_job(job: dict) -> TrialRecord:
     inspection = env.inspect()
     if inspection.cap_state is None:
         raise RuntimeError(f"seed {seed}: the inspection does not recognize the sampled cap's state")
-    chosen = sequence_for(inspection.cap_state, inspection.defective)   # the task logic picks the sequence
+    chosen = sequence_for(inspection.cap_state, inspection.defective)   # the rule: only the check now
     if chosen not in variants:
         raise RuntimeError(f"seed {seed}: the inspection calls for {chosen}, not one of {variants}")
     instances = sim_skills.TASK_SEQUENCES[chosen]
+    rule = [name for name, _ in instances]
+    tic = time.process_time()
+    selected_key, selected = select_task_sequence(_library(tuple(job["skills"])), env.observe(), inspection.defective)
+    selection_seconds = time.process_time() - tic
     judged = JudgedEnvironment(env, instances)
     start_wall, start_sim = time.perf_counter(), env.cell.time
     plan_seconds, branches, cause = [], [], None
     offset = 0
     try:
+        if selected_key != sequence and not job.get("rule_fallback"):   # not executed (module docstring)
+            raise SelectionMismatch(f"selected {'·'.join(selected) or 'no sequence'}, the rule {'·'.join(rule)}")
         for task_name in SEQUENCES[sequence]:
             task = Task.load(job["tasks"][task_name])
             last, instance = instances[offset + len(task.skills) - 1]
@@ -442,6 +491,8 @@ def _trial_job(job: dict) -> TrialRecord:
             offset += len(task.skills)
         verdict = env.success("task1" if sequence.startswith("a1") else "task2")
         success, reason = bool(verdict), verdict.reason
+    except SelectionMismatch as exc:
+        success, reason, cause = False, str(exc), "selection differs from the rule"
     except Exception as exc:                      # a planner or controller error ends the trial, counted as such
         success, reason = False, f"{type(exc).__name__}: {exc}"
         cause = f"error ({type(exc).__name__})"
@@ -472,7 +523,9 @@ def _trial_job(job: dict) -> TrialRecord:
     return TrialRecord(sequence=sequence, seed=seed, cap_state=initial.cap_state.value, defective=initial.defective,
                        success=success, reason=reason, cause=cause, skills=skills, plan_seconds=plan_seconds,
                        wall_seconds=time.perf_counter() - start_wall, sim_seconds=env.cell.time - start_sim,
-                       trajectory=trajectory, video=video)
+                       trajectory=trajectory, video=video, selected=list(selected), rule=rule,
+                       selection_seconds=selection_seconds)
+
 
 
 TRIAL_INPUTS = "trial_inputs.json"
@@ -496,12 +549,15 @@ def run_trial(report: str | Path, sequence: str, seed: int, video: str | Path | 
         inputs = json.loads(inputs_path.read_text())
         tasks = {name: str(report / path) for name, path in inputs["tasks"].items()}
         goals, labels = inputs["goals"], inputs["labels"]
+        # reports written before selection existed list no skills: they are in skills/ all the same
+        skills = [str(report / path) for path in inputs.get("skills", [f"skills/{s.name}.skill" for s in SKILLS])]
     except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
         raise InvalidInput(f"{inputs_path}: corrupt ({type(exc).__name__}: {exc})") from None
     noise = {key: value for key, value in (("position_noise", position_noise),
                                            ("orientation_noise", orientation_noise)) if value is not None}
     return _trial_job({"sequence": sequence, "seed": int(seed), "tasks": tasks, "goals": goals, "labels": labels,
-                       "keep_trajectory": False, "video": None if video is None else str(video), "noise": noise})
+                       "skills": skills, "keep_trajectory": False, "video": None if video is None else str(video),
+                       "noise": noise})
 
 
 def _category(reason: str) -> str:
@@ -525,7 +581,7 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
         seed: seeds demonstrations, learning and trials.
         trials: execution trials per sequence (``quick``: at most this many, default 1).
         quick: a smoke run: two demonstrations per skill instance, one trial per sequence, no single-skill
-            trials in the cell.
+            trials in the cell; a trial whose selection differs from the rule executes the rule's sequence.
         cache_dir: where demonstrations are cached (default :func:`default_cache_dir`).
         workers: processes for demonstration generation, cell trials and videos.
         progress: show tqdm progress bars.
@@ -614,7 +670,8 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
         # what `skillseq run REPORT` needs to execute one more trial from these files
         (out / TRIAL_INPUTS).write_text(json.dumps({
             "tasks": {name: str(Path(path).relative_to(out)) for name, path in task_paths.items()},
-            "goals": goals, "labels": labels}, indent=1))
+            "goals": goals, "labels": labels, "skills": [f"skills/{name}.skill" for name in records]}, indent=1))
+        skill_files = [str(out / "skills" / f"{name}.skill") for name in records]
         trial_jobs = []
         for salt, sequence in enumerate(SEQUENCES):
             for index, trial_seed in enumerate(trial_seeds(seed, trials, demo_seeds, salt)):
@@ -622,8 +679,8 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
                 if index == 0 and sequence in ("a1", "a2"):
                     video = str(out / "videos" / f"{'task1' if sequence == 'a1' else 'task2'}_{sequence}.mp4")
                 trial_jobs.append({"sequence": sequence, "seed": trial_seed, "tasks": task_paths, "goals": goals,
-                                   "labels": labels, "keep_trajectory": index == 0, "video": video,
-                                   "noise": noise})
+                                   "labels": labels, "skills": skill_files, "keep_trajectory": index == 0,
+                                   "video": video, "noise": noise, "rule_fallback": quick})
         trial_records = list(tqdm(pool.map(_trial_job, trial_jobs), total=len(trial_jobs), desc="execution trials",
                                   unit="trial", disable=not progress))
         timings["trials"] = time.perf_counter() - tic
@@ -690,6 +747,8 @@ def _tables(records: dict[str, SkillRecord], composed: dict, reproduction: dict,
         success.append({"sequence": sequence, "skills": " + ".join(SEQUENCES[sequence]),
                         "trials": len(runs), "successes": sum(t.success for t in runs),
                         "causes": dict(causes.most_common()),
+                        "selected_as_rule": sum(t.selected == t.rule for t in runs),
+                        "selection_seconds": float(np.median([t.selection_seconds for t in runs])) if runs else None,
                         "wall_seconds": float(np.mean([t.wall_seconds for t in runs])) if runs else None,
                         "sim_seconds": float(np.mean([t.sim_seconds for t in runs])) if runs else None})
     trial_rows = [{k: v for k, v in asdict(t).items() if k != "trajectory"} for t in trials]
@@ -736,11 +795,12 @@ def render_markdown(tables: dict) -> str:
     if isinstance(noise, dict):
         noise = ", ".join(f"{key.split('_')[0]} {value:g}" for key, value in noise.items()) + " (m, rad RMS)"
     lines += ["", f"## Task execution in the cell (Alg. 2, perception noise: {noise})", "",
-              "| sequence | composed as | successes | failure causes | wall [s] | simulated [s] |",
-              "|---|---|---|---|---|---|"]
+              "| sequence | composed as | selected = rule | successes | failure causes | wall [s] | simulated [s] |",
+              "|---|---|---|---|---|---|---|"]
     for r in tables["success"]:
         causes = "; ".join(f"{cause} ×{n}" for cause, n in r["causes"].items()) or "–"
-        lines.append(f"| {r['sequence']} | {r['skills']} | {r['successes']}/{r['trials']} | {causes} "
+        agreement = f"{r['selected_as_rule']}/{r['trials']}" if "selected_as_rule" in r else "–"
+        lines.append(f"| {r['sequence']} | {r['skills']} | {agreement} | {r['successes']}/{r['trials']} | {causes} "
                      f"| {_f(r['wall_seconds'], 1)} | {_f(r['sim_seconds'], 1)} |")
     return "\n".join(lines) + "\n"
 

@@ -84,7 +84,8 @@ class Goal:
         if isinstance(record, list):
             record = {"robot": record}
         if not isinstance(record, Mapping):
-            raise InvalidInput(f"{where}: expected an object with 'robot' and/or 'objects', got {type(record).__name__}")
+            raise InvalidInput(f"{where}: expected an object with 'robot' and/or 'objects', "
+                               f"got {type(record).__name__}")
         unknown = sorted(set(record) - {"robot", "objects"})
         if unknown:
             raise InvalidInput(f"{where}: unknown field(s) {unknown}; a goal has 'robot' and/or 'objects'")

@@ -14,17 +14,22 @@ have (paper §V-B):
   ``Γ̂_1T(k_f)[o][p]``, a Gaussian seen from frame p of the *observed* initial state; the prediction used is
   the most certain frame's (smallest pose log det, as the anchor of eq. (5)), pushed to the world,
   ``N(μ̂_o, Σ̂_o)``. Entities the prefix does not move stay where they were observed.
-* **precondition pruning** — skill a may follow k_f only through an initial component k_i whose precondition
-  ``Γ_1(k_i)[p]`` is likely at the predicted state in its most certain frame p (smallest pose log det; the
-  other frames record where the few demonstrations happened to start): the predicted robot state
+* **precondition pruning** — skill a may follow k_f only through initial components k_i whose precondition
+  ``Γ_1(k_i)`` fits the predicted state. The gripper opening splits preconditions into empty-hand starts
+  (mean opening ≥ :attr:`SelectionOptions.free_gripper`) and held ones; the predicted hand must be in the
+  same class. A *held* start must be likely in every frame p of ``Γ_1(k_i)``: the predicted robot state
   seen from the predicted pose of p, ``N(f⁻¹_{X̂_p}(μ̂_r), Σ_loc)`` with Σ_loc the robot's and the frame's
-  predicted covariances in p (first order), against ``N(μ_1, Σ_1)``: squared Mahalanobis distance of the
-  mean offset under ``Σ_1 + Σ_loc`` at most the χ²₇ quantile ``1 − α`` (:attr:`SelectionOptions.significance`).
-  The first skill is tested at the observed state (Σ_loc = 0).
-* **eq. (4) feasibility** — the pair (k_f, k_i) must also survive the junction: its cost c(k_f, k_i) at most
-  ``c_min − log ρ`` above the junction's cheapest pair (ρ = :attr:`SelectionOptions.junction_ratio`), i.e.
-  its "relative" transition weight is at least ρ. Final components of a only count when reachable in a's
-  transition graph from an admitted k_i.
+  predicted covariances in p (first order), against ``N(μ_1, Σ_1)``: squared Mahalanobis distance of the mean
+  offset under ``Σ_1 + Σ_loc`` at most the χ²₇ quantile ``1 − α`` (:attr:`SelectionOptions.significance`).
+  An *empty-hand* start is not tested for its pose after an earlier skill (the hand can move anywhere; its
+  demonstrations started wherever the teacher put the robot), but at the observed state, where the plan's
+  first emission compares ξ_1 with the same components, only the branches whose precondition likelihood
+  ``Π_p N(·)`` is within a factor ρ of the best are kept (the others would start the plan in an instance
+  that does not fit the objects, e.g. a flat grasp of a standing cap).
+* **eq. (4) feasibility** — a pair (k_f, k_i) must also survive the junction: its weight under the paper's
+  softmax of eq. (4) over a's initial components at least ρ (:attr:`SelectionOptions.junction_ratio`). This
+  only removes pairs, never a whole skill: eq. (4)'s costs have no absolute scale (docs/selection.md). Final
+  components of a only count when reachable in a's transition graph from an entered k_i.
 * **goal** — a prefix reaches the goal in a live final component whose predicted object poses are likely at
   the goal's (``N(x*_o | μ̂_o, Σ̂_o + Σ_tol)``, χ² test at ``α`` in 3 or 6 dimensions, :mod:`skillseq.goal`)
   and, with a robot goal, whose predicted robot state is likely at ξ_T (χ²₇).
@@ -75,12 +80,10 @@ class SelectionOptions:
 
     Attributes:
         significance: α in (0, 1): a precondition or goal counts as likely unless its χ² p-value is below α.
-        junction_ratio: ρ in (0, 1]: eq. (4) keeps a (final, initial) pair whose weight exp(−c) is at least
-            ρ times that of the junction's cheapest pair.
-        free_gripper: a precondition whose gripper mean is at least this wide (m) starts with an empty hand:
-            only its gripper opening is tested (χ²₁), not the pose, because an empty hand can move to any
-            start before the skill (demonstrations of such skills start wherever the teacher put the robot,
-            which says nothing about where the skill can start). None tests every precondition in full.
+        junction_ratio: ρ in (0, 1]: eq. (4) keeps a (final, initial) pair whose softmax weight is at least ρ,
+            and at the observed state the empty-hand branches within a likelihood factor ρ of the best.
+        free_gripper: gripper opening (m) that separates empty-hand starts (at least this wide) from held ones;
+            None: every precondition is tested as a held one (pose in every frame).
         cascade: how prefixes are composed (default: the paper's eq. (4) softmax, so that every candidate's
             plan is a normalized probability and scores compare across sequences).
     """
@@ -129,7 +132,8 @@ class Candidate:
 @dataclass(frozen=True)
 class SearchCounts:
     """What one selection did: (prefix, next skill) pairs ``considered``; of those, pruned because no
-    precondition was likely (``precondition``) or no pair survived eq. (4) (``junction``); prefixes that
+    precondition was likely (``precondition``) or no pair survived eq. (4) (``junction``); (final, initial)
+    pairs whose preconditions were likely but eq. (4) removed (``junction_pairs``); prefixes that
     were ``composed`` in this call or taken from the cache (``cached``); ``goal_unreached`` surviving
     prefixes whose effects do not reach the goal (expanded further, not scored); goal-reaching prefixes
     not planned because an upper bound of their score was below the best score found (``bounded``);
@@ -138,6 +142,7 @@ class SearchCounts:
     considered: int = 0
     precondition: int = 0
     junction: int = 0
+    junction_pairs: int = 0
     composed: int = 0
     cached: int = 0
     goal_unreached: int = 0
@@ -259,7 +264,8 @@ class SkillLibrary:
             raise InvalidInput("select_sequence: the skill library is empty")
         for n, skill in enumerate(skills):
             if not isinstance(skill, Skill):
-                raise InvalidInput(f"select_sequence: library item {n} is a {type(skill).__name__}, not a skillseq.Skill")
+                raise InvalidInput(f"select_sequence: library item {n} is a {type(skill).__name__}, "
+                                   f"not a skillseq.Skill")
             if skill.conditions is None:
                 raise InvalidInput(f"select_sequence: skill '{skill.name}' has no condition models (learn it with "
                                    f"Skill.learn or load a skill file that holds them)")
@@ -389,6 +395,7 @@ class SkillLibrary:
                 if int(f) in admitted:
                     columns = np.searchsorted(junction.initial, admitted[int(f)])
                     entered = admitted[int(f)][feasible[row, columns]]
+                    counts["junction_pairs"] += len(admitted[int(f)]) - len(entered)
                 offset = start + row * k_skill
                 blocked.append((int(f), offset + entered, start))
                 live_finals += [offset + int(k) for k in finals if len(entered) and reach[entered, k].any()]
@@ -440,7 +447,8 @@ class SkillLibrary:
             yield frame, (rows, distances, -0.5 * (distances + log_dets + means.shape[-1] * np.log(2 * np.pi)))
 
     def _goal_terms(self, prediction: _Prediction, goal: Goal) -> float | None:
-        """``Σ_o log N(x*_o | μ̂_o, Σ̂_o + Σ_tol)`` if every object goal (and the robot goal) is likely, else None."""
+        """``Σ_o log N(x*_o | μ̂_o, Σ̂_o + Σ_tol)`` if every object goal (and the robot goal) is likely, else
+        None."""
         total = 0.0
         for name, target in goal.objects.items():
             mean, covariance = prediction.objects[name]
@@ -486,8 +494,8 @@ class SkillLibrary:
         if not len(keep):
             return None
         finals = end[keep]
-        sub = TPHSMM(frames=model.frames, factor_frames=model.factor_frames[keep], factor_means=model.factor_means[keep],
-                     factor_covariances=model.factor_covariances[keep], init=np.where(begin, model.init, 0.0)[keep],
+        sub = TPHSMM(frames=model.frames, factor_frames=model.factor_frames[keep],
+                     factor_means=model.factor_means[keep], factor_covariances=model.factor_covariances[keep], init=np.where(begin, model.init, 0.0)[keep],
                      trans=np.exp(log_trans[np.ix_(keep, keep)]), exit=np.where(end, model.exit, 0.0)[keep],
                      duration_mean=model.duration_mean[keep], duration_std=model.duration_std[keep],
                      mean_length=model.mean_length)
