@@ -21,11 +21,11 @@ have (paper §V-B):
   seen from the predicted pose of p, ``N(f⁻¹_{X̂_p}(μ̂_r), Σ_loc)`` with Σ_loc the robot's and the frame's
   predicted covariances in p (first order), against ``N(μ_1, Σ_1)``: squared Mahalanobis distance of the mean
   offset under ``Σ_1 + Σ_loc`` at most the χ²₇ quantile ``1 − α`` (:attr:`SelectionOptions.significance`).
-  An *empty-hand* start is not tested for its pose after an earlier skill (the hand can move anywhere; its
-  demonstrations started wherever the teacher put the robot), but at the observed state, where the plan's
-  first emission compares ξ_1 with the same components, only the branches whose precondition likelihood
-  ``Π_p N(·)`` is within a factor ρ of the best are kept (the others would start the plan in an instance
-  that does not fit the objects, e.g. a flat grasp of a standing cap).
+  An *empty-hand* start is not tested for its pose (the hand can move anywhere first; such demonstrations
+  started wherever the teacher put the robot, which the few demonstrations per component fit far too
+  tightly): every branch stays live, and the held starts of the skills after it prune the branches that do
+  not fit the objects (a flat grasp of a standing cap leaves the hand where drop was never demonstrated to
+  start). The plan's first emission then compares ξ_1 with the admitted components.
 * **eq. (4) feasibility** — a pair (k_f, k_i) must also survive the junction: its weight under the paper's
   softmax of eq. (4) over a's initial components at least ρ (:attr:`SelectionOptions.junction_ratio`). This
   only removes pairs, never a whole skill: eq. (4)'s costs have no absolute scale (docs/selection.md). Final
@@ -80,8 +80,7 @@ class SelectionOptions:
 
     Attributes:
         significance: α in (0, 1): a precondition or goal counts as likely unless its χ² p-value is below α.
-        junction_ratio: ρ in (0, 1]: eq. (4) keeps a (final, initial) pair whose softmax weight is at least ρ,
-            and at the observed state the empty-hand branches within a likelihood factor ρ of the best.
+        junction_ratio: ρ in (0, 1]: eq. (4) keeps a (final, initial) pair whose softmax weight is at least ρ.
         free_gripper: gripper opening (m) that separates empty-hand starts (at least this wide) from held ones;
             None: every precondition is tested as a held one (pose in every frame).
         cascade: how prefixes are composed (default: the paper's eq. (4) softmax, so that every candidate's
@@ -205,13 +204,11 @@ class _Prediction:
 @dataclass(frozen=True, eq=False)
 class _Preconditions:
     """A skill's Γ_1 stacked for the tests: its initial components, which of them start with an empty hand
-    (``free``), and per frame (→ rows, means, covariances) the entries of the others (``held``) and of the
-    free ones (``every``)."""
+    (``free``), and per frame (→ rows, means, covariances) the entries of the others (``held``)."""
 
     components: np.ndarray
     free: np.ndarray
     held: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
-    every: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
 
     @classmethod
     def of(cls, skill: Skill, free_gripper: float | None) -> _Preconditions:
@@ -220,17 +217,12 @@ class _Preconditions:
         free = np.array([free_gripper is not None and by_frame[GLOBAL_FRAME].mean[7] >= free_gripper
                          for by_frame in entries], bool)
         held = [(index, p) for index, by_frame in enumerate(entries) if not free[index] for p in by_frame]
-        every = [(index, p) for index, by_frame in enumerate(entries) if free[index] for p in by_frame]
-
-        def stacked(pairs: list[tuple[int, str]]) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-            tables = {}
-            for p in dict.fromkeys(q for _, q in pairs):
-                rows = np.array([index for index, q in pairs if q == p])
-                tables[p] = (rows, np.stack([entries[i][p].mean for i in rows]),
-                             np.stack([entries[i][p].covariance for i in rows]))
-            return tables
-
-        return cls(components, free, stacked(held), stacked(every))
+        tables = {}
+        for p in dict.fromkeys(q for _, q in held):
+            rows = np.array([index for index, q in held if q == p])
+            tables[p] = (rows, np.stack([entries[i][p].mean for i in rows]),
+                         np.stack([entries[i][p].covariance for i in rows]))
+        return cls(components, free, tables)
 
 
 @dataclass(frozen=True, eq=False)
@@ -370,7 +362,7 @@ class SkillLibrary:
 
     def _grow(self, node: _Node, name: str, skill: Skill, state: State, counts: dict, cache: dict) -> _Node | None:
         """``node`` + ``skill`` if some live final component of ``node`` admits it, else None (counted)."""
-        admitted = {f: self._admitted(name, prediction, not node.names, cache) for f, prediction in node.live.items()}
+        admitted = {f: self._admitted(name, prediction, cache) for f, prediction in node.live.items()}
         if not any(len(a) for a in admitted.values()):
             counts["precondition"] += 1
             return None
@@ -406,10 +398,10 @@ class SkillLibrary:
         return _Node(node.names + (name,), task, live, admitted[-1] if not node.names else node.admitted_initial,
                      tuple(blocked), node.bound + self._bound[name])
 
-    def _admitted(self, name: str, prediction: _Prediction, observed: bool, cache: dict) -> np.ndarray:
+    def _admitted(self, name: str, prediction: _Prediction, cache: dict) -> np.ndarray:
         """Initial components of skill ``name`` (its own indices) whose precondition is likely at ``prediction``
-        (module docstring; ``observed``: the prediction is the observed state)."""
-        key = (name, prediction.key, observed)
+        (module docstring)."""
+        key = (name, prediction.key)
         if key in cache:
             return cache[key]
         table = self._preconditions[name]
@@ -417,34 +409,10 @@ class SkillLibrary:
         likely = np.ones(len(table.components), bool)
         if free is not None:
             likely &= table.free == (prediction.robot[7] >= free)
-        for frame, (rows, distances, _) in self._frame_tests(table.held, prediction):
+        for rows, distances in _frame_distances(table.held, prediction):
             likely[rows] &= distances <= self._chi2[7]
-        if observed and likely[table.free].any():
-            log_likelihood = np.zeros(len(table.components))
-            for frame, (rows, _, densities) in self._frame_tests(table.every, prediction):
-                log_likelihood[rows] += densities
-            candidates = likely & table.free
-            best = log_likelihood[candidates].max()
-            likely[table.free] &= log_likelihood[table.free] >= best + np.log(self.options.junction_ratio)
         cache[key] = table.components[likely]
         return cache[key]
-
-    @staticmethod
-    def _frame_tests(tables: dict, prediction: _Prediction):
-        """Per frame: ``(rows, squared Mahalanobis distances, log densities)`` of the predicted robot state seen
-        from the frame under ``N(μ_1, Σ_1 + Σ_loc)``; +inf / −inf where the state lacks the frame's object."""
-        for frame, (rows, means, covariances) in tables.items():
-            seen = prediction.seen_from(frame)
-            if seen is None:
-                yield frame, (rows, np.full(len(rows), np.inf), np.full(len(rows), -np.inf))
-                continue
-            local, local_cov = seen
-            offsets = manifold.log(means, np.broadcast_to(local, means.shape))
-            factors = np.linalg.cholesky(covariances + local_cov)
-            whitened = np.linalg.solve(factors, offsets[..., None])[..., 0]
-            distances = np.sum(whitened ** 2, axis=-1)
-            log_dets = 2.0 * np.sum(np.log(np.diagonal(factors, axis1=-2, axis2=-1)), axis=-1)
-            yield frame, (rows, distances, -0.5 * (distances + log_dets + means.shape[-1] * np.log(2 * np.pi)))
 
     def _goal_terms(self, prediction: _Prediction, goal: Goal) -> float | None:
         """``Σ_o log N(x*_o | μ̂_o, Σ̂_o + Σ_tol)`` if every object goal (and the robot goal) is likely, else
@@ -561,6 +529,22 @@ def _predict(effect: dict[str, FrameGaussians], state: State) -> _Prediction:
         else:
             objects[entity] = (mean, covariance)
     return _Prediction(robot, robot_cov, objects)
+
+
+def _frame_distances(tables: dict, prediction: _Prediction) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Per frame of ``tables`` (frame → rows, means, covariances): the rows and the squared Mahalanobis
+    distances of the predicted robot state seen from the frame under ``N(μ_1, Σ_1 + Σ_loc)`` (+inf where the
+    state lacks the frame's object)."""
+    for frame, (rows, means, covariances) in tables.items():
+        seen = prediction.seen_from(frame)
+        if seen is None:
+            yield rows, np.full(len(rows), np.inf)
+            continue
+        local, local_cov = seen
+        offsets = manifold.log(means, np.broadcast_to(local, means.shape))
+        factors = np.linalg.cholesky(covariances + local_cov)
+        whitened = np.linalg.solve(factors, offsets[..., None])[..., 0]
+        yield rows, np.sum(whitened ** 2, axis=-1)
 
 
 def _mahalanobis(offset: np.ndarray, covariance: np.ndarray) -> tuple[float, float]:
