@@ -43,8 +43,11 @@ class NumericalError(SkillseqError, ArithmeticError):
     """A covariance stayed singular after regularization, or an iteration diverged."""
 
 
-class SimError(SkillseqError, RuntimeError):
-    """The simulated cell cannot do what was asked (a missing extra, an unknown object, no rendering)."""
+class SimError(SkillseqError, ValueError, RuntimeError):
+    """The simulated cell (:mod:`skillseq.sim`) cannot do what was asked: an unknown skill, instance, task,
+    sequence or object, a malformed reference or one that starts far from the robot, a cell that was not
+    reset, scripted demonstrations that keep failing, no rendering. It is a ValueError and a RuntimeError too,
+    so that callers written against the cell's earlier bare exceptions keep working."""
 
 
 class RenderingUnavailable(SimError):

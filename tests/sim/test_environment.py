@@ -72,3 +72,23 @@ def test_generate_demonstrations_writes_a_loadable_file(tmp_path):
     loaded = ss.load_demonstrations(tmp_path)
     assert len(loaded) == 2
     np.testing.assert_array_equal(loaded[0].robot, demos[0].robot)
+
+
+def test_bad_requests_to_the_cell_raise_sim_errors():
+    """Unknown skills, instances, tasks and sequences raise SimError (a SkillseqError), naming what is known."""
+    from skillseq.errors import SimError, SkillseqError
+    from skillseq.sim import predicates, skills, tasks
+    from skillseq.sim.demonstrator import generate_demonstrations
+    assert issubclass(SimError, SkillseqError)
+    with pytest.raises(SimError, match="skill must be one of"):
+        generate_demonstrations("fly", 1, 0)
+    with pytest.raises(SimError, match="task must be 'task1' or 'task2'"):
+        tasks.task_goal("task3")
+    with pytest.raises(SimError, match="task must be 'task1' or 'task2'"):
+        predicates.task_succeeded(None, "task3")
+    with pytest.raises(SimError, match="sequence must be one of"):
+        tasks.run_scripted_task("z9", 0)
+    with pytest.raises(SimError, match="grasp instance must be one of"):
+        skills.grasp_geometry("sideways")
+    with pytest.raises(SimError, match="unknown skill"):
+        predicates.skill_succeeded(None, "fly", "x", {})

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from skillseq.errors import SimError
 from skillseq.geometry import manifold, quaternion
 from skillseq.sim.cell import Cell
 from skillseq.sim.scene import HOME_QPOS
@@ -85,7 +86,7 @@ class ImpedanceController:
         nv = cell.model.nv
         dof = cell.arm_dof
         if not np.array_equal(dof, np.arange(dof[0], dof[0] + 7)):
-            raise ValueError("the arm's degrees of freedom are expected to be contiguous")
+            raise SimError("the arm's degrees of freedom are expected to be contiguous")
         self._dof = slice(int(dof[0]), int(dof[0]) + 7)
         self._qpos = slice(int(cell.arm_qpos[0]), int(cell.arm_qpos[0]) + 7)
         self._jac = np.zeros((6, nv))

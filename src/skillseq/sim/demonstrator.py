@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from skillseq.errors import SimError
 from skillseq.geometry import frames, quaternion
 from skillseq.sim import skills as sk
 from skillseq.sim.cell import Cell
@@ -327,7 +328,7 @@ class ScriptedDemonstrator:
                   speed: float | None = None) -> SkillRun:
         """Execute the script of ``skill``/``instance`` from the cell's current state."""
         if instance not in sk.SKILLS[skill]:
-            raise ValueError(f"{skill} has instances {sk.SKILLS[skill]}, not {instance!r}")
+            raise SimError(f"{skill} has instances {sk.SKILLS[skill]}, not {instance!r}")
         start_objects = {name: self.cell.object_pose(name) for name in ("cap", "peg")}
         waypoints = SCRIPTS[skill](self.cell, instance, rng)
         speed = rng.uniform(*SPEED_RANGE) if speed is None else speed
@@ -382,7 +383,7 @@ def generate_demonstrations(skill: str, count: int, seed: int, out_dir: str | Pa
     from tqdm import tqdm
 
     if skill not in sk.SKILLS:
-        raise ValueError(f"skill must be one of {sorted(sk.SKILLS)}, got {skill!r}")
+        raise SimError(f"skill must be one of {sorted(sk.SKILLS)}, got {skill!r}")
     instances = instances or sk.SKILLS[skill]
     demonstrator = ScriptedDemonstrator()
     seeds = demonstration_seeds(seed, count * max_attempts_factor)
@@ -398,7 +399,7 @@ def generate_demonstrations(skill: str, count: int, seed: int, out_dir: str | Pa
             bar.update(1)
     bar.close()
     if len(demos) < count:
-        raise RuntimeError(f"only {len(demos)} of {count} {skill} demonstrations succeeded in {attempt} attempts")
+        raise SimError(f"only {len(demos)} of {count} {skill} demonstrations succeeded in {attempt} attempts")
     if out_dir is not None:
         from skillseq.demonstration import FILE_SUFFIX, save_demonstrations
 

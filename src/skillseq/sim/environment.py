@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from skillseq.errors import SimError
 from skillseq.execution import Reference, TrackResult
 from skillseq.sim.cell import Cell
 from skillseq.sim.controller import REFERENCE_DT, ImpedanceController, ImpedanceGains, StepHook, track
@@ -85,7 +86,7 @@ class SimEnvironment:
             ``contacts`` {'cap', 'peg'}: (T, 2) bool finger contacts (left, right), ``final_robot`` (8,) the
             state after settling, ``dt``.
         Raises:
-            ValueError: for a malformed reference or one that starts more than :data:`MAX_START_JUMP` from the
+            SimError: for a malformed reference or one that starts more than :data:`MAX_START_JUMP` from the
                 current TCP (a planner bug, not something to lunge at).
         """
         if isinstance(reference, Reference):
@@ -93,12 +94,12 @@ class SimEnvironment:
         else:
             states = np.asarray(reference, dtype=float)
         if states.ndim != 2 or states.shape[1] != 8 or len(states) < 1:
-            raise ValueError(f"reference must have shape (T, 8), got {states.shape}")
+            raise SimError(f"reference must have shape (T, 8), got {states.shape}")
         if not np.all(np.isfinite(states)):
-            raise ValueError("reference holds non-finite values")
+            raise SimError("reference holds non-finite values")
         jump = float(np.linalg.norm(states[0, :3] - self.cell.tcp_pose()[:3]))
         if jump > MAX_START_JUMP:
-            raise ValueError(f"reference starts {jump * 100:.1f} cm from the TCP (limit {MAX_START_JUMP * 100:.0f} cm)")
+            raise SimError(f"reference starts {jump * 100:.1f} cm from the TCP (limit {MAX_START_JUMP * 100:.0f} cm)")
         log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle)
         info = {"objects": log.objects, "errors": log.errors, "max_error": float(log.errors.max()),
                 "contacts": log.contacts, "final_robot": log.final_robot, "dt": dt}

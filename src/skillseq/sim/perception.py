@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skillseq.errors import SimError
 from skillseq.geometry import manifold, quaternion
 from skillseq.sim.cell import Cell
 from skillseq.sim.scene import CapState
@@ -83,7 +84,7 @@ class Perception:
         """The cap's state (from its true orientation, as a classifier on the point cloud would) and
         the defect flag of the episode (flipped with probability ``misclassification``)."""
         if self.cell.initial is None:
-            raise RuntimeError("the cell has not been reset: there is no cap to inspect")
+            raise SimError("the cell has not been reset: there is no cap to inspect")
         defective = self.cell.initial.defective
         if self.misclassification > 0 and self.rng.random() < self.misclassification:
             defective = not defective

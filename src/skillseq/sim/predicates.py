@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skillseq.errors import SimError
 from skillseq.geometry import quaternion
 from skillseq.sim.cell import Cell
 from skillseq.sim.perception import classify_cap_state
@@ -162,7 +163,7 @@ def skill_succeeded(cell: Cell, skill: str, instance: str, start: dict[str, np.n
         return cap_in_container(cell)
     if skill == "insert":
         return peg_in_station(cell)
-    raise ValueError(f"unknown skill {skill!r}")
+    raise SimError(f"unknown skill {skill!r}")
 
 
 def task_succeeded(cell: Cell, task: str) -> Verdict:
@@ -171,4 +172,4 @@ def task_succeeded(cell: Cell, task: str) -> Verdict:
         return cap_on_peg(cell)
     if task == "task2":
         return cap_in_container(cell)
-    raise ValueError(f"task must be 'task1' or 'task2', got {task!r}")
+    raise SimError(f"task must be 'task1' or 'task2', got {task!r}")

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skillseq.errors import SimError
 from skillseq.geometry import quaternion
 from skillseq.sim.scene import DEFAULT_LAYOUT, CapState, CellLayout
 
@@ -106,7 +107,7 @@ def grasp_geometry(instance: str, layout: CellLayout = DEFAULT_LAYOUT) -> GraspG
     if instance == "flat_right":  # world up is +y of the cap frame
         q = hand_orientation(-EY, EX)
         return GraspGeometry(np.concatenate([[0.0, 0.005, com], q]), -EY)
-    raise ValueError(f"grasp instance must be one of {SKILLS['grasp']}, got {instance!r}")
+    raise SimError(f"grasp instance must be one of {SKILLS['grasp']}, got {instance!r}")
 
 
 def peg_grasp(layout: CellLayout = DEFAULT_LAYOUT) -> GraspGeometry:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from skillseq.errors import SimError
 from skillseq.goal import Goal, ObjectGoal
 from skillseq.sim import skills as sk
 from skillseq.sim.controller import StepHook
@@ -47,7 +48,7 @@ def task_goal(task: str, layout: CellLayout = DEFAULT_LAYOUT) -> Goal:
         resting = layout.container_wall + layout.cap_apothem     # lying on the container floor
         return Goal(objects={"cap": ObjectGoal(np.array([cx, cy, resting, 1.0, 0.0, 0.0, 0.0]),
                                                layout.container_inner_half / 3)})
-    raise ValueError(f"task must be 'task1' or 'task2', got {task!r}")
+    raise SimError(f"task must be 'task1' or 'task2', got {task!r}")
 
 
 def task_of(sequence: str) -> str:
@@ -80,7 +81,7 @@ def run_scripted_task(sequence: str, seed: int, hook: StepHook | None = None,
     random place on the platform; the robot first moves to a random start pose. Stops at the first
     skill whose predicate fails."""
     if sequence not in sk.TASK_SEQUENCES:
-        raise ValueError(f"sequence must be one of {sorted(sk.TASK_SEQUENCES)}, got {sequence!r}")
+        raise SimError(f"sequence must be one of {sorted(sk.TASK_SEQUENCES)}, got {sequence!r}")
     rng = np.random.default_rng(seed)
     demonstrator = demonstrator or ScriptedDemonstrator(hook=hook)
     demonstrator.hook = hook
