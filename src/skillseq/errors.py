@@ -52,3 +52,15 @@ class SimError(SkillseqError, ValueError, RuntimeError):
 
 class RenderingUnavailable(SimError):
     """No offscreen OpenGL context could be created for rendering (EGL, OSMesa or a display)."""
+
+
+class RobotError(SkillseqError, RuntimeError):
+    """A robot refused or aborted a command (or the connection failed); the message carries the robot's own."""
+
+
+class MotionError(RobotError):
+    """The arm's motion was rejected or aborted (e.g. a libfranka ``ControlException`` after a reflex)."""
+
+
+class GripperError(RobotError):
+    """A gripper command failed (e.g. a libfranka ``CommandException`` of the gripper)."""

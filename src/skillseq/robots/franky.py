@@ -1,0 +1,643 @@
+"""A Franka robot (Panda or FR3) as a :class:`skillseq.execution.Environment`, over franky-control.
+
+    from skillseq.robots.franky import FrankyEnvironment
+    env = FrankyEnvironment.connect("172.16.0.2", pose_source=camera.object_poses)
+    state = env.observe()                         # State: robot (8,), objects {name: (7,)}
+    result = env.track(reference)                 # follows a skillseq.execution.Reference
+    demo = record_demonstration(env, duration=8)  # skillseq.robots.recording, kinesthetic teaching
+
+Needs the ``franka`` extra (``pip install 'skillseq[franka]'``: franky-control, which bundles libfranka);
+franky is imported only when an environment connects or moves, so this module imports without it.
+
+**Frames and conventions.** franky's poses are ``Affine`` objects (translation in metres, quaternion
+in (x, y, z, w) order, the ROS convention); skillseq's are 7-vectors ``[x, y, z, qw, qx, qy, qz]``.
+:func:`pose_from_affine` and :func:`affine_from_pose` convert at this border with
+:func:`skillseq.geometry.quaternion.from_xyzw` / :func:`~skillseq.geometry.quaternion.to_xyzw`, and
+nowhere else. The robot reports the end-effector pose ``O_T_EE`` in its base frame O; ``base_pose``
+(world pose of O, default identity) maps it to skillseq's world frame:
+``x_world = base ∘ O_T_EE``. The end-effector frame EE is the one configured on the robot (Desk's
+end-effector settings or ``Robot.set_ee``): that point is the TCP skillseq's skills move. The 8th
+element of a robot state is the gripper opening (distance between the fingers, metres).
+
+**Object poses** come from a user-supplied *pose source*: a callable with no arguments returning
+``{name: pose}`` with each pose a 7-vector ``[x, y, z, qw, qx, qy, qz]`` in the world frame (w-first!
+convert ROS/OpenCV quaternions with ``quaternion.from_xyzw``), e.g. a camera pipeline's latest
+estimates. It is called once per :meth:`FrankyEnvironment.observe` (so once per recorded sample) and
+must return the same names every time.
+
+**Tracking.** :meth:`FrankyEnvironment.track` follows a reference ``(T, 8)`` sampled every ``dt``:
+
+* ``controller="waypoints"`` (default): one ``CartesianWaypointMotion`` through all samples, each
+  waypoint with the reference's velocity and a minimum time of ``dt`` — the robot's own motion generator
+  and joint impedance controller, which never goes faster than the reference and slows down where the
+  dynamics limits (scaled by ``dynamics_factor``) demand;
+* ``controller="impedance"``: franky's client-side ``CartesianImpedanceTrackingMotion`` (torque control
+  at 1 kHz) whose target is the reference interpolated on R³ × S³ at the robot's clock, with the
+  reference twist as damping target — compliant, for contact-rich skills; expect a steady-state error of
+  (joint friction)/(stiffness), millimetres at 1000 N/m.
+
+The gripper follows the reference's 8th column: whenever it differs from the last commanded opening by
+more than ``GripperOptions.tolerance`` (and no gripper command is running) a ``grasp`` (closing) or
+``move`` (opening) is sent asynchronously; at the reference's end its last opening is commanded and
+waited for.
+
+**Errors.** Every exception franky raises in a robot call becomes a :class:`skillseq.errors.MotionError`
+(gripper calls: :class:`~skillseq.errors.GripperError`) whose message starts with the franky
+exception's type and carries its text, e.g. ``ControlException: libfranka: Move command aborted:
+motion aborted by reflex! ["cartesian_reflex"]``. After a reflex, :meth:`FrankyEnvironment.recover`
+runs the robot's automatic error recovery.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from skillseq import validation
+from skillseq.errors import GripperError, InvalidInput, MotionError, RobotError
+from skillseq.execution import Reference, TrackResult
+from skillseq.geometry import frames, manifold, quaternion
+from skillseq.state import State
+
+EXTRA_HINT = "skillseq.robots.franky needs franky-control: pip install 'skillseq[franka]'"
+
+PoseSource = Callable[[], Mapping[str, Any]]
+"""A callable returning ``{object name: [x, y, z, qw, qx, qy, qz]}`` in the world frame."""
+
+CONTROLLERS = ("waypoints", "impedance")
+GUIDING_MODES = ("zero_torque", "robot", "none")
+
+#: Metres: the reference's last opening is always commanded unless the last command is this close to it.
+FINAL_GRIPPER_TOLERANCE = 5e-4
+
+
+def import_franky():
+    """The ``franky`` module, or one ``ModuleNotFoundError`` line naming the extra to install."""
+    try:
+        import franky
+    except ImportError as exc:
+        raise ModuleNotFoundError(f"{EXTRA_HINT} ({exc})", name="franky") from None
+    return franky
+
+
+# ----------------------------------------------------------------------------------------------- conversions
+
+def pose_from_affine(affine: Any) -> np.ndarray:
+    """skillseq pose ``(7,)`` ``[x, y, z, qw, qx, qy, qz]`` (``qw ≥ 0``) of a franky ``Affine``.
+
+    franky's ``Affine.quaternion`` is (x, y, z, w); the sign is chosen with ``qw ≥ 0`` (q and −q are the
+    same rotation).
+    """
+    q = quaternion.normalize(quaternion.from_xyzw(np.asarray(affine.quaternion, dtype=float).reshape(4)))
+    q = -q if q[0] < 0 else q
+    return np.concatenate([np.asarray(affine.translation, dtype=float).reshape(3), q])
+
+
+def affine_from_pose(pose: np.ndarray) -> Any:
+    """franky ``Affine`` of a skillseq pose ``(7,)`` (or the pose part of a robot state ``(8,)``)."""
+    pose = np.asarray(pose, dtype=float)
+    return import_franky().Affine(pose[:3], quaternion.to_xyzw(pose[3:7]))
+
+
+def twist_from_tangent(pose: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World-frame linear and angular velocity ``(3,), (3,)`` of a tangent velocity at ``pose``.
+
+    skillseq velocities are left-trivialized: ``q(t + h) ≈ q ⊗ Exp_e(h·v_q)`` and ``Exp_e`` rotates by
+    twice the tangent's norm, so the body angular velocity is ``2 v_q`` and the world one (franky's
+    ``Twist.angular``) is ``ω = 2 R(q) v_q``; the linear part ``v_p`` is already in the world frame.
+    Shapes: pose ``(7,)`` or ``(8,)``, velocity ``(6,)`` or ``(7,)``.
+    """
+    pose = np.asarray(pose, dtype=float)
+    velocity = np.asarray(velocity, dtype=float)
+    return velocity[:3].copy(), 2.0 * quaternion.rotate(pose[3:7], velocity[3:6])
+
+
+def reference_velocities(poses: np.ndarray, dt: float) -> np.ndarray:
+    """Tangent velocities ``(T, 7)`` of sampled robot states ``(T, 8)``: central differences
+    ``Log_{x_{k−1}}(x_{k+1}) / 2dt`` inside, one-sided at the first sample, zero at the last (a reference ends
+    at rest). Derived from the poses themselves so that a reference whose ``velocities`` are missing or
+    inconsistent cannot make the robot stop at every sample."""
+    velocities = np.zeros((len(poses), poses.shape[-1] - 1))
+    if len(poses) > 2:
+        velocities[1:-1] = manifold.log(poses[:-2], poses[2:]) / (2 * dt)
+    if len(poses) > 1:
+        velocities[0] = manifold.log(poses[0], poses[1]) / dt
+    return velocities
+
+
+# --------------------------------------------------------------------------------------------------- options
+
+@dataclass(frozen=True)
+class TrackingOptions:
+    """How :meth:`FrankyEnvironment.track` follows a reference.
+
+    Attributes:
+        controller: ``"waypoints"`` (robot's motion generator) or ``"impedance"`` (client-side Cartesian
+            impedance); see the module docstring.
+        dynamics_factor: fraction (0, 1] of the robot's velocity/acceleration/jerk limits for the waypoint
+            motion. Keep it at 1: the reference itself sets the pace (and is checked against ``max_speed``);
+            a waypoint whose velocity the scaled limits cannot reach makes the motion generator fall far
+            behind (measured on franky-sim: 0.2 turned a 2.6 s reference with 2.9 m/s² peaks into 10 s).
+        max_speed, max_angular_speed: m/s and rad/s; a reference moving the TCP faster anywhere is refused
+            before the robot moves.
+        move_dynamics_factor: fraction of the limits for :meth:`FrankyEnvironment.move_to` (point-to-point).
+        translational_stiffness, rotational_stiffness: N/m and Nm/rad of the impedance controller
+            (critically damped).
+        settle: seconds to hold the last reference sample after its end (impedance; waypoints always
+            wait until the motion generator has reached the last waypoint).
+        max_start_jump: metres; a reference whose first sample is farther from the TCP is refused.
+        workspace: optional ``((x_min, y_min, z_min), (x_max, y_max, z_max))`` box in the world frame
+            every reference position must lie in, checked before the robot moves.
+        timeout: seconds of wall-clock time beyond the reference's duration after which tracking is
+            abandoned (the robot is stopped and a MotionError raised).
+    """
+
+    controller: str = "waypoints"
+    dynamics_factor: float = 1.0
+    max_speed: float = 0.5
+    max_angular_speed: float = 1.5
+    move_dynamics_factor: float = 0.1
+    translational_stiffness: float = 1000.0
+    rotational_stiffness: float = 50.0
+    settle: float = 0.5
+    max_start_jump: float = 0.05
+    workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    timeout: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise InvalidInput(f"TrackingOptions.controller: must be one of {CONTROLLERS}, got {self.controller!r}")
+        for name in ("dynamics_factor", "move_dynamics_factor"):
+            if not 0 < getattr(self, name) <= 1:
+                raise InvalidInput(f"TrackingOptions.{name}: must be in (0, 1], got {getattr(self, name)!r}")
+        for name in ("translational_stiffness", "rotational_stiffness", "max_start_jump", "timeout", "max_speed",
+                     "max_angular_speed"):
+            if not getattr(self, name) > 0:
+                raise InvalidInput(f"TrackingOptions.{name}: must be positive, got {getattr(self, name)!r}")
+        if not self.settle >= 0:
+            raise InvalidInput(f"TrackingOptions.settle: must be a non-negative number of seconds, got {self.settle!r}")
+        if self.workspace is not None:
+            box = np.asarray(self.workspace, dtype=float)
+            if box.shape != (2, 3) or not np.all(box[0] < box[1]):
+                raise InvalidInput(f"TrackingOptions.workspace: expected ((x_min, y_min, z_min), (x_max, y_max, "
+                                   f"z_max)) with min < max, got {self.workspace!r}")
+
+
+@dataclass(frozen=True)
+class GripperOptions:
+    """How the gripper follows the reference's opening column.
+
+    Attributes:
+        speed: m/s of gripper moves and grasps.
+        force: N of a grasp.
+        tolerance: metres; a new command is sent when the reference's opening differs from the last one
+            commanded by more than this.
+        epsilon: metres; a grasp counts as holding something when the fingers stop within this of the
+            commanded width — or anywhere below it (the inner tolerance is the whole width).
+    """
+
+    speed: float = 0.05
+    force: float = 20.0
+    tolerance: float = 0.005
+    epsilon: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "force", "tolerance", "epsilon"):
+            if not getattr(self, name) > 0:
+                raise InvalidInput(f"GripperOptions.{name}: must be positive, got {getattr(self, name)!r}")
+
+
+# ------------------------------------------------------------------------------------------------------ errors
+
+@contextmanager
+def _robot_errors(what: str, error: type[RobotError] = MotionError) -> Iterator[None]:
+    """Turn any exception franky raises inside the block into ``error`` carrying franky's message."""
+    try:
+        yield
+    except RobotError:
+        raise
+    except Exception as exc:
+        if not _is_franky_exception(exc):
+            raise
+        raise error(f"{what}: {type(exc).__name__}: {exc}") from exc
+
+
+def _is_franky_exception(exc: BaseException) -> bool:
+    module = type(exc).__module__ or ""
+    return module == "franky" or module.startswith("franky.")
+
+
+def _is_preemption(exc: BaseException) -> bool:
+    """libfranka reports a motion ended by ``Robot.stop`` or replaced by a newer one as a preemption."""
+    return "preempted" in str(exc).lower()
+
+
+# ------------------------------------------------------------------------------------------------ environment
+
+class FrankyEnvironment:
+    """A Franka arm and gripper behind ``observe``/``track`` (:class:`skillseq.execution.Environment`) and
+    ``clock``/``guiding`` (:class:`skillseq.robots.recording.Recordable`).
+
+    Args:
+        robot: a connected ``franky.Robot`` (see :meth:`connect`).
+        gripper: a connected ``franky.Gripper``, or None for an arm without one (the state's 8th element is
+            then ``no_gripper_width``).
+        pose_source: callable returning the world poses of the objects (module docstring); None: no objects.
+        tracking, gripper_options: :class:`TrackingOptions`, :class:`GripperOptions`.
+        base_pose: world pose ``(7,)`` of the robot base frame O (default identity).
+        no_gripper_width: the opening reported without a gripper (metres).
+    """
+
+    def __init__(self, robot: Any, gripper: Any = None, pose_source: PoseSource | None = None, *,
+                 tracking: TrackingOptions = TrackingOptions(), gripper_options: GripperOptions = GripperOptions(),
+                 base_pose: np.ndarray | None = None, no_gripper_width: float = 0.0) -> None:
+        self.robot = robot
+        self.gripper = gripper
+        self.pose_source = pose_source
+        self.tracking = tracking
+        self.gripper_options = gripper_options
+        self.base_pose = (frames.IDENTITY_POSE.copy() if base_pose is None
+                          else validation.object_poses(base_pose, "base_pose", ndim=1))
+        self.no_gripper_width = float(no_gripper_width)
+        self._gripper_target: float | None = None
+
+    @classmethod
+    def connect(cls, hostname: str, pose_source: PoseSource | None = None, *, gripper: bool = True,
+                realtime: bool = True, tracking: TrackingOptions = TrackingOptions(),
+                gripper_options: GripperOptions = GripperOptions(), base_pose: np.ndarray | None = None,
+                collision_thresholds: tuple[float, float] | None = None) -> FrankyEnvironment:
+        """Connect to the robot's FCI at ``hostname`` (and its gripper).
+
+        Args:
+            realtime: require a realtime kernel (libfranka's default, right for a real robot); False for a
+                simulator such as franky-sim on an ordinary kernel.
+            collision_thresholds: ``(torque Nm, force N)`` of the robot's collision reflexes; None keeps
+                franky's defaults (20 Nm, 30 N).
+        Raises:
+            MotionError / GripperError: connection refused, wrong libfranka version, no realtime kernel, ...
+        """
+        franky = import_franky()
+        config = franky.RealtimeConfig.Enforce if realtime else franky.RealtimeConfig.Ignore
+        with _robot_errors(f"connecting to the robot at {hostname}"):
+            robot = franky.Robot(hostname, realtime_config=config)
+            if collision_thresholds is not None:
+                robot.set_collision_behavior(*collision_thresholds)
+        hand = None
+        if gripper:
+            with _robot_errors(f"connecting to the gripper at {hostname}", GripperError):
+                hand = franky.Gripper(hostname)
+        return cls(robot, hand, pose_source, tracking=tracking, gripper_options=gripper_options, base_pose=base_pose)
+
+    # -- observation ------------------------------------------------------------------------------------------
+
+    def clock(self) -> float:
+        """The robot's time in seconds (advances with the robot's 1 kHz control clock)."""
+        with _robot_errors("reading the robot time"):
+            return float(self.robot.state.time.to_sec())
+
+    def tcp_pose(self) -> np.ndarray:
+        """World pose ``(7,)`` of the end effector: ``base ∘ O_T_EE``."""
+        with _robot_errors("reading the robot pose"):
+            affine = self.robot.current_pose.end_effector_pose
+        return frames.compose(self.base_pose, pose_from_affine(affine))
+
+    def gripper_width(self) -> float:
+        """Current finger opening in metres (``no_gripper_width`` without a gripper)."""
+        if self.gripper is None:
+            return self.no_gripper_width
+        with _robot_errors("reading the gripper width", GripperError):
+            return float(self.gripper.width)
+
+    def robot_state(self) -> np.ndarray:
+        """``[x, y, z, qw, qx, qy, qz, gripper]`` (8,) in the world frame."""
+        return np.concatenate([self.tcp_pose(), [self.gripper_width()]])
+
+    def object_poses(self) -> dict[str, np.ndarray]:
+        """``{name: (7,)}`` from the pose source, validated (empty without one)."""
+        if self.pose_source is None:
+            return {}
+        poses = self.pose_source()
+        if not isinstance(poses, Mapping):
+            raise InvalidInput(f"pose_source: must return a mapping {{name: [x, y, z, qw, qx, qy, qz]}}, got "
+                               f"{type(poses).__name__}")
+        return {str(name): validation.object_poses(pose, f"pose_source()['{name}']", ndim=1)
+                for name, pose in poses.items()}
+
+    def observe(self) -> State:
+        """The system state: robot state (8,) and the pose source's object poses."""
+        return State(robot=self.robot_state(), objects=self.object_poses())
+
+    # -- tracking ---------------------------------------------------------------------------------------------
+
+    def track(self, reference: Reference) -> TrackResult:
+        """Follow ``reference`` (poses ``(T, 8)`` every ``dt`` s) to its end with the configured controller.
+
+        Returns:
+            ``TrackResult`` with ``poses (T, 8)``: the robot states measured when the robot's clock reached
+            each reference instant (``poses[0]`` just before moving), and ``info``: ``errors (T,)`` position
+            errors ‖p_ref − p‖ in m, ``orientation_errors (T,)`` rad, ``max_error``, ``final_robot (8,)`` the
+            state once the motion has ended, ``final_error`` its distance (m) to the last reference position,
+            ``duration`` seconds of robot time, ``controller``, ``gripper`` (list of ``(sample, command,
+            width, result)``), ``dt``.
+        Raises:
+            InvalidInput: malformed reference, a start farther than ``max_start_jump`` from the TCP, positions
+                outside ``workspace``, openings outside ``[0, max_width]``.
+            MotionError / GripperError: what the robot reported (reflexes, rejected commands, ...).
+        """
+        poses, velocities, dt = self._checked_reference(reference)
+        self._gripper_target = None
+        if self.tracking.controller == "waypoints":
+            measured, duration, events = self._track_waypoints(poses, velocities, dt)
+        else:
+            measured, duration, events = self._track_impedance(poses, velocities, dt)
+        final = self.robot_state()
+        errors = np.linalg.norm(measured[:, :3] - poses[:, :3], axis=1)
+        info = {"errors": errors, "orientation_errors": manifold.orientation_angle(measured[:, :7], poses[:, :7]),
+                "max_error": float(errors.max()), "final_robot": final,
+                "final_error": float(np.linalg.norm(final[:3] - poses[-1, :3])), "duration": duration,
+                "controller": self.tracking.controller, "gripper": events, "dt": dt}
+        return TrackResult(poses=measured, info=info)
+
+    def move_to(self, target: np.ndarray) -> np.ndarray:
+        """Move the TCP to a world pose ``(7,)`` (or robot state ``(8,)``, also setting the gripper) with one
+        ``CartesianMotion`` and wait until it is reached; returns the robot state reached."""
+        franky = import_franky()
+        target = np.asarray(target, dtype=float)
+        if target.shape not in ((7,), (8,)):
+            raise InvalidInput(f"move_to: expected a pose (7,) or robot state (8,), got shape {target.shape}")
+        checked = (validation.robot_states(target, "move_to target", ndim=1) if target.shape == (8,)
+                   else validation.object_poses(target, "move_to target", ndim=1))
+        self._check_workspace(checked[None, :3], "move_to target")
+        local, _ = self._base_frame_poses(checked[None, :7])
+        with _robot_errors("move_to"):
+            self.robot.move(franky.CartesianMotion(affine_from_pose(local[0]),
+                                                   relative_dynamics_factor=self.tracking.move_dynamics_factor))
+        if checked.shape == (8,) and self.gripper is not None:
+            self._check_openings(checked[None, 7:8])
+            future = self._gripper_command(float(checked[7]))
+            self._gripper_result(future, "move_to")
+        return self.robot_state()
+
+    def _checked_reference(self, reference: Reference) -> tuple[np.ndarray, np.ndarray, float]:
+        poses = validation.robot_states(reference.poses, "reference.poses", ndim=2)
+        dt = float(reference.dt)
+        if not (np.isfinite(dt) and dt > 0):
+            raise InvalidInput(f"reference.dt: must be a positive number of seconds, got {reference.dt!r}")
+        velocities = reference_velocities(poses, dt)
+        speed = np.linalg.norm(velocities[:, :3], axis=1)
+        angular_speed = 2.0 * np.linalg.norm(velocities[:, 3:6], axis=1)
+        for name, values, limit, unit in (("max_speed", speed, self.tracking.max_speed, "m/s"),
+                                          ("max_angular_speed", angular_speed, self.tracking.max_angular_speed,
+                                           "rad/s")):
+            if values.max() > limit:
+                index = int(np.argmax(values))
+                raise InvalidInput(f"reference.poses[{index}]: moves at {values[index]:.3f} {unit}, faster than "
+                                   f"TrackingOptions.{name} = {limit:g} {unit}")
+        jump = float(np.linalg.norm(poses[0, :3] - self.tcp_pose()[:3]))
+        if jump > self.tracking.max_start_jump:
+            raise InvalidInput(f"reference.poses[0]: starts {jump * 100:.1f} cm from the TCP (limit "
+                               f"{self.tracking.max_start_jump * 100:.1f} cm, TrackingOptions.max_start_jump)")
+        self._check_workspace(poses[:, :3], "reference.poses")
+        if self.gripper is not None:
+            self._check_openings(poses[:, 7])
+        return poses, velocities, dt
+
+    def _base_frame_poses(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World poses ``(T, 7+)`` in the robot's base frame O, with quaternion signs continuous from the one the
+        robot reports now, and the rotation matrix world → O (for twists).
+
+        q and −q are the same orientation, but a motion generator interpolating quaternions may take a sign flip
+        between two waypoints for a full turn (skillseq poses have qw ≥ 0, which flips sign wherever qw crosses 0,
+        e.g. for a gripper pointing straight down).
+        """
+        to_base = frames.inverse(self.base_pose)
+        local = poses[:, :7].copy()
+        local[:] = frames.compose(to_base, poses[:, :7])
+        with _robot_errors("reading the robot pose"):
+            current = quaternion.from_xyzw(np.asarray(self.robot.current_pose.end_effector_pose.quaternion,
+                                                      dtype=float).reshape(4))
+        local[:, 3:7] = quaternion.make_continuous(np.vstack([current, local[:, 3:7]]))[1:]
+        return local, quaternion.to_matrix(to_base[3:7])
+
+    def _check_workspace(self, positions: np.ndarray, where: str) -> None:
+        if self.tracking.workspace is None:
+            return
+        low, high = np.asarray(self.tracking.workspace, dtype=float)
+        outside = np.flatnonzero(np.any((positions < low) | (positions > high), axis=1))
+        if len(outside):
+            index = int(outside[0])
+            raise InvalidInput(f"{where}[{index}]: position {np.round(positions[index], 4).tolist()} m lies outside "
+                               f"the workspace {self.tracking.workspace} (TrackingOptions.workspace); "
+                               f"{len(outside)} sample(s) outside")
+
+    def _check_openings(self, openings: np.ndarray) -> None:
+        with _robot_errors("reading the gripper's maximum width", GripperError):
+            max_width = float(self.gripper.max_width)
+        bad = np.flatnonzero((openings < 0) | (openings > max_width + 1e-9))
+        if len(bad):
+            index = int(bad[0])
+            raise InvalidInput(f"reference.poses[{index}, 7]: gripper opening {openings[index]:.4f} m outside "
+                               f"[0, {max_width:.4f}] (the gripper's max_width)")
+
+    def _wait_until(self, due: float, deadline: float) -> None:
+        while (remaining := due - self.clock()) > 0:
+            if time.perf_counter() > deadline:
+                self._abort()
+                raise MotionError(f"track: the robot clock stopped advancing (waited {self.tracking.timeout:g} s "
+                                  f"beyond the reference); is the robot (or simulator) still running?")
+            time.sleep(min(remaining, 0.001))
+
+    def _abort(self) -> None:
+        try:
+            self.robot.stop()
+        except Exception as exc:    # already stopped or disconnected: the original error matters more
+            if not _is_franky_exception(exc):
+                raise
+
+    def _track_waypoints(self, poses: np.ndarray, velocities: np.ndarray,
+                         dt: float) -> tuple[np.ndarray, float, list]:
+        franky = import_franky()
+        local, rotation = self._base_frame_poses(poses)
+        waypoints = []
+        for k in range(1, len(poses)):
+            linear, angular = twist_from_tangent(poses[k], velocities[k])
+            state = franky.CartesianState(franky.RobotPose(affine_from_pose(local[k])),
+                                          franky.RobotVelocity(franky.Twist(rotation @ linear, rotation @ angular)))
+            waypoints.append(franky.CartesianWaypoint(state, minimum_time=franky.Duration(int(round(dt * 1000)))))
+        measured = np.empty_like(poses)
+        measured[0] = self.robot_state()
+        events: list = []
+        if not waypoints:
+            return measured, 0.0, events
+        start = self.clock()
+        deadline = time.perf_counter() + (len(poses) - 1) * dt + self.tracking.timeout
+        with _robot_errors("track (CartesianWaypointMotion)"):
+            self.robot.move(franky.CartesianWaypointMotion(waypoints,
+                                                           relative_dynamics_factor=self.tracking.dynamics_factor),
+                            asynchronous=True)
+            future = self._follow_gripper(poses, 0, None, events)
+            for k in range(1, len(poses)):
+                self._wait_until(start + k * dt, deadline)
+                measured[k] = self.robot_state()
+                future = self._follow_gripper(poses, k, future, events)
+                self.robot.poll_motion()     # raises the motion's error (reflex, rejection) as soon as it happens
+            while not self.robot.join_motion(0.05):
+                if time.perf_counter() > deadline:
+                    self._abort()
+                    raise MotionError(f"track: the waypoint motion did not finish {self.tracking.timeout:g} s after "
+                                      f"the reference's end")
+        self._finish_gripper(poses, future, events)
+        return measured, self.clock() - start, events
+
+    def _track_impedance(self, poses: np.ndarray, velocities: np.ndarray,
+                         dt: float) -> tuple[np.ndarray, float, list]:
+        franky = import_franky()
+        local, rotation = self._base_frame_poses(poses)
+
+        def reference_at(s: float):
+            """Reference at fractional sample s: geodesic interpolation between the two samples around it."""
+            k = min(int(np.floor(s)), len(poses) - 1)
+            if k + 1 < len(poses):
+                pose = manifold.exp(local[k], (s - k) * manifold.log(local[k], local[k + 1]))
+                linear, angular = twist_from_tangent(poses[k], velocities[k])
+            else:
+                pose, linear, angular = local[k], np.zeros(3), np.zeros(3)
+            return franky.CartesianReference(target=affine_from_pose(pose),
+                                             target_twist=franky.Twist(rotation @ linear, rotation @ angular))
+
+        motion = franky.CartesianImpedanceTrackingMotion(
+            translational_stiffness=self.tracking.translational_stiffness,
+            rotational_stiffness=self.tracking.rotational_stiffness)
+        measured = np.empty_like(poses)
+        measured[0] = self.robot_state()
+        events: list = []
+        end = (len(poses) - 1) * dt
+        deadline = time.perf_counter() + end + self.tracking.settle + self.tracking.timeout
+        with _robot_errors("track (CartesianImpedanceTrackingMotion)"):
+            motion.set_reference(reference_at(0.0))
+            self.robot.move(motion, asynchronous=True)
+            start = self.clock()
+            future = self._follow_gripper(poses, 0, None, events)
+            k = 1
+            while (elapsed := self.clock() - start) < end + self.tracking.settle:
+                if time.perf_counter() > deadline:
+                    self._abort()
+                    raise MotionError("track: the robot clock stopped advancing during impedance tracking")
+                motion.set_reference(reference_at(elapsed / dt))
+                while k < len(poses) and elapsed >= k * dt:
+                    measured[k] = self.robot_state()
+                    future = self._follow_gripper(poses, k, future, events)
+                    k += 1
+                self.robot.poll_motion()
+                time.sleep(0.001)
+            for j in range(k, len(poses)):      # only when the loop never saw these instants (dt < 1 ms)
+                measured[j] = self.robot_state()
+            self._stop_motion()
+        self._finish_gripper(poses, future, events)
+        return measured, self.clock() - start, events
+
+    def _stop_motion(self) -> None:
+        """Stop a running motion and wait for it to end; a preemption is the expected outcome, not an error."""
+        self.robot.stop()
+        try:
+            self.robot.join_motion(self.tracking.timeout)
+        except Exception as exc:
+            if not (_is_franky_exception(exc) and _is_preemption(exc)):
+                raise
+
+    # -- gripper ----------------------------------------------------------------------------------------------
+
+    def _gripper_command(self, width: float) -> Any:
+        """Send one asynchronous gripper command towards ``width`` (grasp when closing, move when opening)."""
+        options = self.gripper_options
+        current = self._gripper_target if self._gripper_target is not None else self.gripper_width()
+        with _robot_errors(f"gripper command to {width:.4f} m", GripperError):
+            if width < current:
+                future = ("grasp", width, self.gripper.grasp_async(width, options.speed, options.force,
+                                                                   epsilon_inner=max(width, options.epsilon),
+                                                                   epsilon_outer=options.epsilon))
+            else:
+                future = ("move", width, self.gripper.move_async(width, options.speed))
+        self._gripper_target = width
+        return future
+
+    def _gripper_result(self, future: Any, where: str) -> bool:
+        command, width, handle = future
+        with _robot_errors(f"{where}: gripper {command} to {width:.4f} m", GripperError):
+            success = bool(handle.get())
+        if command == "move" and not success:
+            raise GripperError(f"{where}: gripper move to {width:.4f} m failed (the gripper reported no success)")
+        return success
+
+    def _follow_gripper(self, poses: np.ndarray, k: int, future: Any, events: list,
+                        tolerance: float | None = None) -> Any:
+        if self.gripper is None:
+            return None
+        if future is not None:
+            if not future[2].wait(0.0):
+                return future
+            events[-1] = events[-1][:3] + (self._gripper_result(future, f"track sample {events[-1][0]}"),)
+            future = None
+        current = self._gripper_target if self._gripper_target is not None else self.gripper_width()
+        desired = float(poses[k, 7])
+        if abs(desired - current) <= (self.gripper_options.tolerance if tolerance is None else tolerance):
+            return None
+        future = self._gripper_command(desired)
+        events.append((k, future[0], desired, None))
+        return future
+
+    def _finish_gripper(self, poses: np.ndarray, future: Any, events: list) -> None:
+        """Wait for the running gripper command, then send (and wait for) the last opening if still off."""
+        if self.gripper is None:
+            return
+        if future is not None:
+            events[-1] = events[-1][:3] + (self._gripper_result(future, f"track sample {events[-1][0]}"),)
+        future = self._follow_gripper(poses, len(poses) - 1, None, events, tolerance=FINAL_GRIPPER_TOLERANCE)
+        if future is not None:
+            events[-1] = events[-1][:3] + (self._gripper_result(future, "track end"),)
+
+    # -- guiding, recovery ------------------------------------------------------------------------------------
+
+    @contextmanager
+    def guiding(self, mode: str = "zero_torque") -> Iterator[None]:
+        """Make the arm movable by hand inside the block (:func:`skillseq.robots.recording.record_demonstration`).
+
+        Modes:
+            ``"zero_torque"``: a ``SimpleTorqueMotion`` commanding zero torque — libfranka adds gravity
+            compensation, so the arm floats and follows a person's hand (mind the payload: a wrong load
+            makes it sink or rise). Stopped when the block ends.
+            ``"robot"``: the robot's own guiding mode, all six axes and the elbow unlocked
+            (``set_guiding_mode``); the person holds the enabling buttons at the flange while guiding.
+            Not implemented by franky-sim 1.0.4 (its server stops on the command).
+            ``"none"``: sample only (the arm is moved some other way).
+        """
+        if mode not in GUIDING_MODES:
+            raise InvalidInput(f"guiding: mode must be one of {GUIDING_MODES}, got {mode!r}")
+        if mode == "none":
+            yield
+            return
+        franky = import_franky()
+        if mode == "robot":
+            with _robot_errors("set_guiding_mode"):
+                self.robot.set_guiding_mode([True] * 6, True)
+            yield
+            return
+        with _robot_errors("guiding (zero-torque SimpleTorqueMotion)"):
+            self.robot.move(franky.SimpleTorqueMotion(signal_timeout=None), asynchronous=True)
+        try:
+            yield
+            with _robot_errors("guiding (zero-torque SimpleTorqueMotion)"):
+                self.robot.poll_motion()
+        finally:
+            with _robot_errors("ending guiding"):
+                self._stop_motion()
+
+    def recover(self) -> bool:
+        """Run the robot's automatic error recovery (after a reflex); True when it succeeded."""
+        with _robot_errors("recover_from_errors"):
+            return bool(self.robot.recover_from_errors())

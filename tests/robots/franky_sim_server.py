@@ -1,0 +1,134 @@
+"""franky-sim started by the tests themselves: a MuJoCo FR3 serving the libfranka protocol on loopback,
+and a scripted "person" who guides the arm by hand.
+
+The server runs in a background thread of the test process (franky-sim's ``SimulationServer.run_async``)
+so that the person can push the simulated arm: :class:`ScriptedHand` is a pre-step callback of the
+physics that applies a spring-damper wrench at the TCP towards a moving target pose, the way a hand on
+the flange would. The robot's TCP command port is bound to a loopback address only (127.0.0.1, or the
+next free 127.0.0.x when another test run holds it); :func:`running_server` always stops the server,
+also when the test fails.
+"""
+
+from __future__ import annotations
+
+import threading
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+
+from skillseq.geometry import frames, manifold, quaternion
+
+LOOPBACK = ["127.0.0.1"] + [f"127.0.0.{i}" for i in range(2, 20)]
+
+
+@dataclass
+class Server:
+    sim: object
+    server: object
+    hostname: str
+    hand: "ScriptedHand"
+
+    def alive(self) -> bool:
+        thread = self.server.async_thread
+        return thread is not None and thread.is_alive()
+
+
+def smoothstep(u: float) -> float:
+    """Minimum-jerk profile 10u³ − 15u⁴ + 6u⁵ on [0, 1]."""
+    u = min(max(u, 0.0), 1.0)
+    return u * u * u * (10 - 15 * u + 6 * u * u)
+
+
+class ScriptedHand:
+    """A person's hand on the flange: a spring-damper wrench at the TCP towards a target pose.
+
+    ``guide(start, goal, duration)`` moves the target from ``start`` to ``goal`` (world poses (7,),
+    w-first) along the geodesic with a minimum-jerk profile over ``duration`` seconds of simulated
+    time, then holds it; ``release()`` lets go. Stiffness 400 N/m and 40 Nm/rad, damping 40 N·s/m and
+    3 N·m·s/rad: a firm but human grip (the arm's joint friction leaves millimetres of lag).
+    """
+
+    STIFFNESS, DAMPING = 400.0, 40.0
+    ROT_STIFFNESS, ROT_DAMPING = 40.0, 3.0
+
+    def __init__(self, sim, body: int, tcp_in_body: np.ndarray) -> None:
+        self.sim = sim
+        self.body = body
+        self.tcp_in_body = tcp_in_body          # pose (7,) of the TCP in the hand body's frame
+        self._lock = threading.Lock()
+        self._path = None
+
+    def guide(self, start: np.ndarray, goal: np.ndarray, duration: float) -> None:
+        with self._lock:
+            self._path = (np.asarray(start, float), np.asarray(goal, float), float(duration), None)
+
+    def release(self) -> None:
+        with self._lock:
+            self._path = None
+        self.sim.data.xfrc_applied[self.body] = 0.0
+
+    def tcp_pose(self) -> np.ndarray:
+        data = self.sim.data
+        body = np.concatenate([data.xpos[self.body], data.xquat[self.body]])   # MuJoCo quaternions are w-first
+        return frames.compose(body, self.tcp_in_body)
+
+    def __call__(self, sim) -> None:
+        import mujoco
+        with self._lock:
+            if self._path is None:
+                return
+            start, goal, duration, t0 = self._path
+            if t0 is None:
+                t0 = sim.data.time
+                self._path = (start, goal, duration, t0)
+        data = sim.data
+        u = smoothstep((data.time - t0) / duration)
+        target = manifold.exp(start, u * manifold.log(start, goal))
+        tcp = self.tcp_pose()
+        velocity = np.zeros(6)
+        mujoco.mj_objectVelocity(sim.model, data, mujoco.mjtObj.mjOBJ_BODY, self.body, velocity, 0)
+        angular, linear = velocity[:3], velocity[3:]           # world frame, linear at the body origin
+        tcp_velocity = linear + np.cross(angular, tcp[:3] - data.xpos[self.body])
+        force = self.STIFFNESS * (target[:3] - tcp[:3]) - self.DAMPING * tcp_velocity
+        # rotation error as a world rotation vector: R(target) R(tcp)ᵀ = exp([e]×), e = 2 R(q_tcp) Log(q_tcp* ⊗ q_target)
+        error = 2.0 * quaternion.rotate(tcp[3:7], manifold.quat_log(
+            quaternion.multiply(quaternion.conjugate(tcp[3:7]), target[3:7])))
+        torque = self.ROT_STIFFNESS * error - self.ROT_DAMPING * angular
+        # xfrc_applied acts at the body's centre of mass: move the TCP force there
+        data.xfrc_applied[self.body, :3] = force
+        data.xfrc_applied[self.body, 3:] = torque + np.cross(tcp[:3] - data.xipos[self.body], force)
+
+
+@contextmanager
+def running_server():
+    """Start franky-sim (MuJoCo, one FR3 with its hand, no viewer) on loopback; stop it on exit."""
+    import franky
+    import franky_sim
+    import mujoco
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    sim = MujocoSimulator(enable_visualization=False)
+    sim.init()
+    try:
+        sim.add_robot()
+        server = franky_sim.SimulationServer(sim, hostname_candidates=LOOPBACK)
+        server.init()
+        try:
+            server.run_async(realtime=True)
+            hostname = server.robot_servers[0].hostname
+            body = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "robot0_hand")
+            # the TCP in the hand body's frame, from the robot's own forward kinematics at the start
+            probe = franky.Robot(hostname, realtime_config=franky.RealtimeConfig.Ignore)
+            affine = probe.current_pose.end_effector_pose
+            tcp = np.concatenate([np.asarray(affine.translation).ravel(),
+                                  quaternion.from_xyzw(np.asarray(affine.quaternion).ravel())])
+            del probe
+            hand_pose = np.concatenate([sim.data.xpos[body], sim.data.xquat[body]])
+            hand = ScriptedHand(sim, body, frames.to_local(hand_pose, tcp))
+            sim.register_pre_step_callback(hand)
+            yield Server(sim=sim, server=server, hostname=hostname, hand=hand)
+        finally:
+            server.cleanup()
+    finally:
+        sim.cleanup()

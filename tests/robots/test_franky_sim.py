@@ -1,0 +1,184 @@
+"""The whole path on a simulated FR3 (franky-sim, started here on loopback): record guided demonstrations,
+learn a skill, execute its reproduction through :class:`FrankyEnvironment`, check where the arm ends.
+
+Marked ``franka``; skipped only when the ``franka`` extra (franky-control) or franky-sim is not installed.
+The server runs for this module and is stopped by the fixture, also when a test fails. The simulated arm
+has MuJoCo joint friction (≈ 1 Nm), so it behaves like a real one under a hand: demonstrations end a few
+millimetres from where the scripted person aimed, and the skill is judged against what was demonstrated.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("franky", reason="the franka extra (franky-control) is not installed")
+pytest.importorskip("franky_sim", reason="franky-sim is not installed (the franka-sim extra)")
+
+from skillseq import cli  # noqa: E402
+from skillseq.demonstration import load_demonstrations  # noqa: E402
+from skillseq.errors import InvalidInput  # noqa: E402
+from skillseq.execution import Reference  # noqa: E402
+from skillseq.geometry import frames, manifold, quaternion  # noqa: E402
+from skillseq.robots.franky import FrankyEnvironment, TrackingOptions  # noqa: E402
+from skillseq.robots.recording import record_demonstration  # noqa: E402
+from skillseq.skill import Skill  # noqa: E402
+from tests.robots.franky_sim_server import running_server, smoothstep  # noqa: E402
+
+pytestmark = pytest.mark.franka
+
+#: The demonstrated goal: the TCP 6 cm above the target's origin, pointing down (180° about the target's x).
+GOAL_IN_TARGET = np.array([0.0, 0.0, 0.06, 0.0, 1.0, 0.0, 0.0])
+GUIDE_SECONDS, RECORD_SECONDS = 2.0, 2.6
+POSITION_TOLERANCE, ORIENTATION_TOLERANCE = 0.005, np.deg2rad(3.0)
+
+
+def target_pose(x: float, y: float, yaw: float) -> np.ndarray:
+    """A target on a virtual table at z = 0.25 m, turned by ``yaw`` about the world z axis."""
+    return np.array([x, y, 0.25, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+class Targets:
+    """The pose source: the current target pose, as a camera would report it."""
+
+    def __init__(self) -> None:
+        self.pose = target_pose(0.5, 0.0, 0.0)
+
+    def __call__(self) -> dict[str, np.ndarray]:
+        return {"target": self.pose.copy()}
+
+
+@pytest.fixture(scope="module")
+def server():
+    with running_server() as running:
+        yield running
+        assert running.alive(), "the franky-sim server thread died during the tests"
+
+
+def test_cli_record_writes_a_demos_file(server, tmp_path):
+    """Runs first: the simulator serves one client at a time, and the CLI makes (and drops) its own connection."""
+    pose = target_pose(0.5, 0.0, 0.0)
+    objects = tmp_path / "objects.json"
+    objects.write_text(json.dumps({"target": pose.tolist()}))
+    start = server.hand.tcp_pose()
+    goal = start.copy()
+    goal[:3] += [0.0, 0.05, -0.05]
+    server.hand.guide(start, goal, 0.8)
+    try:
+        status = cli.main(["record", "--robot", server.hostname, "--no-realtime", "--duration", "1.0",
+                           "--objects", str(objects), "--label", "cli", "-o", str(tmp_path / "reach.demos")])
+    finally:
+        server.hand.release()
+    assert status == 0
+    demos = load_demonstrations(tmp_path / "reach.demos")
+    assert len(demos) == 1 and demos[0].n_samples == 51 and demos[0].label == "cli"
+    np.testing.assert_allclose(demos[0].objects["target"][0], pose)
+    np.testing.assert_allclose(demos[0].robot[0, :3], start[:3], atol=0.003)
+    assert np.linalg.norm(demos[0].robot[-1, :3] - demos[0].robot[0, :3]) > 0.03     # the arm was guided
+
+
+@pytest.fixture(scope="module")
+def cell(server):
+    targets = Targets()
+    env = FrankyEnvironment.connect(server.hostname, targets, realtime=False)
+    home = env.robot_state()
+    return server, env, targets, home
+
+
+@pytest.fixture(scope="module")
+def recordings(cell):
+    """Four guided demonstrations from home to 6 cm above targets at four poses."""
+    server, env, targets, home = cell
+    demos = []
+    for x, y, yaw in [(0.48, -0.10, -0.35), (0.56, 0.10, 0.30), (0.46, 0.08, -0.15), (0.58, -0.08, 0.20)]:
+        env.move_to(home)
+        targets.pose = target_pose(x, y, yaw)
+        goal = frames.compose(targets.pose, GOAL_IN_TARGET)
+        server.hand.guide(home[:7], goal, GUIDE_SECONDS)
+        try:
+            demos.append(record_demonstration(env, RECORD_SECONDS, rate=50.0, label="reach"))
+        finally:
+            server.hand.release()
+    env.move_to(home)
+    return demos
+
+
+def test_recording_samples_the_guided_arm_at_the_rate(cell, recordings):
+    server, env, targets, home = cell
+    for demo in recordings:
+        assert demo.dt == pytest.approx(0.02) and demo.n_samples == 131
+        assert set(demo.objects) == {"target"}
+        np.testing.assert_allclose(demo.robot[0, :3], home[:3], atol=0.003)
+        # the person brought the TCP close to the goal (hand spring vs joint friction: within 2 cm, 5°)
+        goal = frames.compose(demo.objects["target"][0], GOAL_IN_TARGET)
+        assert np.linalg.norm(demo.robot[-1, :3] - goal[:3]) < 0.02
+        assert manifold.orientation_angle(demo.robot[-1, :7], goal) < np.deg2rad(5)
+        # it moved smoothly: no sample jumps more than the hand's speed allows (peak ≈ 0.2 m/s → 4 mm/sample)
+        assert np.max(np.linalg.norm(np.diff(demo.robot[:, :3], axis=0), axis=1)) < 0.008
+
+
+def test_learned_skill_reproduced_on_the_robot_ends_where_demonstrated(cell, recordings):
+    server, env, targets, home = cell
+    skill = Skill.learn("reach", recordings, frames=["target", "r"], n_components=4, seed=0)
+    # where the demonstrations ended, in the target's frame (their mean on R³ × S³)
+    ends = np.stack([frames.to_local(demo.objects["target"][-1], demo.robot[-1, :7]) for demo in recordings])
+    mean_end = ends[0]
+    for _ in range(20):
+        mean_end = manifold.exp(mean_end, manifold.log(mean_end, ends).mean(axis=0))
+
+    env.move_to(home)
+    targets.pose = target_pose(0.52, 0.04, 0.1)      # a new situation, inside the demonstrated range
+    state = env.observe()
+    reproduction = skill.reproduce(state)
+    reference = Reference(poses=reproduction.poses, velocities=reproduction.velocities, dt=skill.dt,
+                          skill="reach", position=0)
+    result = env.track(reference)
+    reached = env.observe().robot
+    expected = frames.compose(targets.pose, mean_end)
+
+    assert np.linalg.norm(reached[:3] - expected[:3]) < POSITION_TOLERANCE
+    assert manifold.orientation_angle(reached[:7], expected) < ORIENTATION_TOLERANCE
+    # tracking: the motion generator lags the reference by tens of ms mid-motion and reaches its end exactly
+    assert result.poses.shape == reference.poses.shape
+    assert result.info["max_error"] < 0.02
+    assert result.info["final_error"] < 0.001
+    np.testing.assert_allclose(result.info["errors"],
+                               np.linalg.norm(result.poses[:, :3] - reference.poses[:, :3], axis=1))
+
+
+def test_impedance_tracking_follows_a_reference_with_rotation(cell):
+    server, env, targets, home = cell
+    env.move_to(home)
+    goal = home.copy()
+    goal[:3] += [0.04, -0.08, -0.10]
+    goal[3:7] = quaternion.multiply(np.array([np.cos(0.15), 0.0, 0.0, np.sin(0.15)]), home[3:7])   # 17° yaw
+    n = 101
+    u = np.array([smoothstep(k / (n - 1)) for k in range(n)])
+    poses = manifold.exp(home, u[:, None] * manifold.log(home, goal))
+    impedance = FrankyEnvironment(env.robot, env.gripper, targets,
+                                  tracking=TrackingOptions(controller="impedance", translational_stiffness=2000.0,
+                                                           rotational_stiffness=100.0, settle=0.5))
+    result = impedance.track(Reference(poses=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="line", position=0))
+    # compliant: centimetre-level lag mid-motion, friction/stiffness at rest (≈ 1 Nm over the arm → mm)
+    assert result.info["max_error"] < 0.02
+    assert result.info["final_error"] < 0.003
+    assert manifold.orientation_angle(result.info["final_robot"][:7], goal[:7]) < np.deg2rad(2)
+    env.move_to(home)
+
+
+def test_gripper_follows_the_reference_opening_and_refuses_impossible_widths(cell):
+    server, env, targets, home = cell
+    env.move_to(home)
+    start = env.robot_state()
+    n = 51
+    poses = np.repeat(start[None], n, axis=0)
+    poses[:, 7] = np.linspace(start[7], 0.02, n)
+    result = env.track(Reference(poses=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="close", position=0))
+    assert abs(env.gripper_width() - 0.02) < 0.003
+    assert result.info["gripper"], "no gripper command was sent"
+    poses[:, 7] = 0.2
+    with pytest.raises(InvalidInput, match=r"gripper opening 0\.2000 m outside"):
+        env.track(Reference(poses=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="bad", position=0))
+    env.move_to(home)
