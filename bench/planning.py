@@ -11,8 +11,8 @@ and random correlations, tracked with the library defaults.
 
 The models are synthetic but have the paper's structure: left-right chains and branches (one chain per
 branch), emissions only at the first and last step, Gaussian durations with μ_D = T / (components along
-one branch) and σ_D ≈ 2–3 steps, truncated as in math.md §6.6. The composed model copies each next
-skill once per final component of the sequence so far, like Alg. 1 (math.md §11), which reproduces
+one branch) and σ_D ≈ 2–3 steps, truncated as in docs/theory.md §6.6. The composed model copies each next
+skill once per final component of the sequence so far, like Alg. 1 (docs/theory.md §11), which reproduces
 Table III's last row (K = 492, 4 initial and 80 final components, ≈ 487 edges).
 
 Run: ``.venv/bin/python bench/planning.py``
@@ -135,7 +135,7 @@ def median_ms(function: Callable[[], object], n_runs: int = N_RUNS) -> float:
 
 
 def time_viterbi(case: Case) -> float:
-    """Median time of hsmm_viterbi (math.md §9) on the case, in ms."""
+    """Median time of hsmm_viterbi (docs/theory.md §9) on the case, in ms."""
     return median_ms(lambda: hsmm_viterbi(case.log_emission, case.log_init, case.log_trans, case.log_exit,
                                           case.log_duration))
 
@@ -172,7 +172,7 @@ def component_sequence(n_components: int, n_steps: int, seed: int) -> tuple[np.n
 
 
 def time_lqt(case: Case) -> float:
-    """Median time of lqt.track (math.md §12.1) on a sequence of the case's size, in ms."""
+    """Median time of lqt.track (docs/theory.md §12.1) on a sequence of the case's size, in ms."""
     means, covariances, start = component_sequence(case.structure.n_components, case.log_emission.shape[0], seed=0)
     return median_ms(lambda: lqt.track(means, covariances, start), n_runs=max(N_RUNS // 5, 3))
 

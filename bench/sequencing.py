@@ -2,8 +2,8 @@
 
 Prints a markdown table; never asserts. Each skill has the size of the paper's Table I (components K,
 branches B, frames TP) as B disjoint left-right chains of K/B components (grasp: four 7-chains, so
-E = 24 and 4 initial / 4 final components, as math.md §11 reads Table III), with random but coherent
-factors and random condition models Γ on the frame sets of math.md §7. Mean lengths are chosen so that
+E = 24 and 4 initial / 4 final components, as docs/theory.md §11 reads Table III), with random but coherent
+factors and random condition models Γ on the frame sets of docs/theory.md §7. Mean lengths are chosen so that
 the horizons T = Σ T̄ come out near Table III's T column (grasp 105, attach 134, re_orient 177,
 translate 116, drop 109 steps; pick and insert 108 each).
 
@@ -11,7 +11,7 @@ Columns: K, edges E, initial K_i and final K_f components of the composed model,
 time of ``Task.compose`` (the whole sequence, Alg. 1 applied recursively), of ``Task.plan`` (global
 Gaussians of all K components, eq. (1), plus the modified Viterbi, eq. (3)) and of the Viterbi alone;
 then the paper's figures (Table III: K, E, K_i|K_f, T, t(Θ̂)|t(s*), on their 2020 hardware and C++/Python
-pipeline). The paper's K_f of the long rows and its a_pk·a_is K do not follow from Table I (math.md §11).
+pipeline). The paper's K_f of the long rows and its a_pk·a_is K do not follow from Table I (docs/theory.md §11).
 
 Run: ``.venv/bin/python bench/sequencing.py``
 """

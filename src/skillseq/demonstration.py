@@ -3,7 +3,7 @@
 A demonstration holds the end-effector states ``robot (T, 8)`` = ``[x, y, z, qw, qx, qy, qz, gripper]``
 sampled every ``dt`` seconds and, for every object, its world pose over time ``(T, 7)`` (a single
 ``(7,)`` pose is taken as constant). Skill models use the object poses at the first sample as frames
-(math.md §6.2) and the poses at the last sample for the condition models (§7).
+(docs/theory.md §6.2) and the poses at the last sample for the condition models (§7).
 
 File format (docs/file-formats.md): a skillseq archive of kind ``"demonstrations"`` holding all
 demonstrations of one set; :func:`load_demonstrations` also accepts a directory of such files.

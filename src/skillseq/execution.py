@@ -1,4 +1,4 @@
-"""Executing a task (the paper's Alg. 2, math.md §14) on any robot or simulator through :class:`Environment`.
+"""Executing a task (the paper's Alg. 2, docs/theory.md §14) on any robot or simulator through :class:`Environment`.
 
     result = execute(task, env, goal=goal_robot_state)
     result.steps[h].reference.states      # (n_h, 8) what skill h asked the robot to follow
@@ -147,7 +147,7 @@ class ExecutionResult:
 def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, horizon: int | None = None,
             reobserve: bool = True, replan_threshold: float | None = None, restrict_final: bool = True,
             tracking: TrackingOptions = TrackingOptions()) -> ExecutionResult:
-    """Run Alg. 2: plan once over the composed model, then per skill re-observe, re-evaluate, track (math.md §14).
+    """Run Alg. 2: plan once over the composed model, then per skill re-observe, re-evaluate, track (docs/theory.md §14).
 
     Args:
         task: the composed task (:meth:`Task.compose` or :meth:`Task.load`).

@@ -41,7 +41,7 @@ Decisions (docs/experiment.md has the measurements behind them):
   {r, g} did not (6/8; both failures were pegs held 10 mm off the pads' centre).
 * **Multi-branch skills** are initialized with ``feature_scaling="block"``
   (:func:`skillseq.models.initialization.sample_features`).
-* **Composition** uses ``transition_weighting="relative"``: the "feasibility" weighting of math.md §10
+* **Composition** uses ``transition_weighting="relative"``: the "feasibility" weighting of docs/theory.md §10
   divided by the junction's largest row sum (same plans, no underflow, rows stay sub-stochastic). With the paper's
   softmax a junction into a skill with a single initial component (translate, attach, insert) cannot
   tell the previous skill's branches apart (a2 chose a side grasp before translate); plain

@@ -5,7 +5,7 @@
     rep.states          # (T, 8) smooth reference for the impedance controller
     grasp.save("grasp.skill"); Skill.load("grasp.skill")
 
-Reproduction (paper §V-A, math.md §13): frames from the observed state → global Gaussians (eq. (1)) →
+Reproduction (paper §V-A, docs/theory.md §13): frames from the observed state → global Gaussians (eq. (1)) →
 modified Viterbi with only the first and last observation (eq. (3)) → Riemannian LQT (§V-A.2).
 """
 
@@ -60,7 +60,7 @@ class Reproduction:
 @dataclass(frozen=True, eq=False)
 class Skill:
     """A learned skill: name, TP-HSMM Θ, sampling period, the options it was learned with and its condition
-    models Γ (precondition, final condition, effect; math.md §7), which sequencing needs (None for a
+    models Γ (precondition, final condition, effect; docs/theory.md §7), which sequencing needs (None for a
     skill built from a bare model)."""
 
     name: str
@@ -79,7 +79,7 @@ class Skill:
     def learn(cls, name: str, demonstrations: Sequence[Demonstration], frames: Sequence[str], n_components: int,
               seed: int = 0, branches: int = 1, options: LearningOptions = LearningOptions(),
               on_iteration: Callable[[int, float], None] | None = None) -> Skill:
-        """Learn the TP-HSMM of a skill from demonstrations (math.md §6), then its condition models Γ from the
+        """Learn the TP-HSMM of a skill from demonstrations (docs/theory.md §6), then its condition models Γ from the
         demonstrations' first and last states and decoded component sequences (§7).
 
         Args:
@@ -188,7 +188,7 @@ class Skill:
 
 
 def local_trajectories(demo: Demonstration, frames: Sequence[str]) -> np.ndarray:
-    """The demonstration seen from each frame at its start: ``f_{X_p}⁻¹(ξ_t)``, shape ``(T, P, 8)`` (math.md §6.2)."""
+    """The demonstration seen from each frame at its start: ``f_{X_p}⁻¹(ξ_t)``, shape ``(T, P, 8)`` (docs/theory.md §6.2)."""
     return np.stack([frame_ops.to_local(demo.frame_pose(name, 0), demo.robot) for name in frames], axis=1)
 
 

@@ -5,12 +5,12 @@
     plan.segments                                       # one contiguous segment of s* per skill
     task.save("pick_place.task"); Task.load("pick_place.task")
 
-Composition (math.md §11): the first skill's model is extended by one copy of the next skill per
+Composition (docs/theory.md §11): the first skill's model is extended by one copy of the next skill per
 final component so far, joined by eq. (4) and with its frames moved to the task's initial state by
 eq. (5) (:mod:`skillseq.planning.cascade`). The result is an ordinary :class:`TPHSMM` whose frames are
 entity poses at the start of the task.
 
-Planning (math.md §14 step 2): frames from the observed state → global Gaussians of the composed model
+Planning (docs/theory.md §14 step 2): frames from the observed state → global Gaussians of the composed model
 (eq. (1)) → modified Viterbi with the first and last observation only (eq. (3)) over the horizon
 T = Σ_n T̄_{a_n} (the paper's "accumulative average length"); s* is split by the provenance of its
 components into one contiguous segment per skill, each mapped back to the skill's own component indices
@@ -69,7 +69,7 @@ class SkillSegment:
 
 @dataclass(frozen=True, eq=False)
 class Plan:
-    """A planned state sequence s* over a composed model (math.md §14 step 2).
+    """A planned state sequence s* over a composed model (docs/theory.md §14 step 2).
 
     Attributes:
         path: ``(T,)`` s*, composed-model component at every step.
@@ -167,13 +167,13 @@ class Task:
 
     def plan(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
              restrict_final: bool = True) -> Plan:
-        """Most likely state sequence s* of the composed model from ``state`` to ``goal`` (math.md §14 step 2).
+        """Most likely state sequence s* of the composed model from ``state`` to ``goal`` (docs/theory.md §14 step 2).
 
         Args:
             state: the observed initial system state; it must hold every entity of ``model.frames``.
             goal: desired final robot state ``(8,)`` ξ_T; None plans with ξ_1 only.
             horizon: T (default: ``model.mean_length``, the sum of the skills' mean lengths).
-            restrict_final: end s* in a final component of the last skill (math.md §9).
+            restrict_final: end s* in a final component of the last skill (docs/theory.md §9).
         Returns:
             :class:`Plan` with s* split into one segment per skill.
         Raises:

@@ -80,7 +80,7 @@ def test_transport_number_of_check_3():
 
 
 def _embedded_transport(x, y, w):
-    """The 4-D sphere formula of math.md §2.3: Eᵀ QL(y)ᵀ (I − sinθ x uᵀ − (1 − cosθ) u uᵀ) QL(x) E w."""
+    """The transport on the unit sphere in R⁴ (docs/theory.md §2) in embedded form: Eᵀ QL(y)ᵀ (I − sinθ x uᵀ − (1 − cosθ) u uᵀ) QL(x) E w."""
     from skillseq.geometry import quaternion
     if x @ y < 0:
         y = -y

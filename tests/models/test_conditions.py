@@ -1,4 +1,4 @@
-"""Condition models Γ_1, Γ_T, Γ_1T (math.md §7): frame sets, fitting, storage in skill files."""
+"""Condition models Γ_1, Γ_T, Γ_1T (docs/theory.md §7): frame sets, fitting, storage in skill files."""
 
 import numpy as np
 import pytest

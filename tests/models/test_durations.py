@@ -1,4 +1,4 @@
-"""Duration pmfs of the HSMM: math.md §6.6 and check 14 of §16 (the pmf part; σ ≥ σ_min is learning's)."""
+"""Duration pmfs of the HSMM: docs/theory.md §6.6 and check 14 of §16 (the pmf part; σ ≥ σ_min is learning's)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Cascade of TP-HSMMs (Alg. 1, math.md §11), eq. (4) and eq. (5): checks 10–12 of math.md §16."""
+"""Cascade of TP-HSMMs (Alg. 1, docs/theory.md §11), eq. (4) and eq. (5): checks 10–12 of docs/theory.md §16."""
 
 import numpy as np
 import pytest
@@ -51,7 +51,7 @@ def random_gaussian(rng, point_dim, variance=None):
 
 
 def random_conditions(model, rng):
-    """Γ with random entries on the frame sets of math.md §7."""
+    """Γ with random entries on the frame sets of docs/theory.md §7."""
     tp = model.frames
     return ConditionModels(
         precondition={int(k): {p: random_gaussian(rng, 8) for p in condition_frames(tp)}
@@ -252,7 +252,7 @@ def test_temperature_and_pruning(rng):
 
 
 def test_junction_costs_are_both_hershey_olsen_forms_for_single_gaussian_conditions(rng):
-    """Eq. (4) costs equal Σ_p D_var and Σ_p D_mb computed pair by pair (math.md §10, check 8)."""
+    """Eq. (4) costs equal Σ_p D_var and Σ_p D_mb computed pair by pair (docs/theory.md §10, check 8)."""
     first, gamma1 = skill("a", 2, 2, ("cap",), rng)
     second, gamma2 = skill("b", 3, 2, ("cap", "r", "g"), rng)
     finals, initials = first.final_components, second.initial_components

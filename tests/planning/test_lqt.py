@@ -1,4 +1,4 @@
-"""Riemannian LQT (math.md §12, check 13 of §16) and its defaults, errors and invariances."""
+"""Riemannian LQT (docs/theory.md §12, check 13 of §16) and its defaults, errors and invariances."""
 
 from __future__ import annotations
 
@@ -112,7 +112,7 @@ def test_euclidean_riccati_one_pass_equals_batch(rng, b_mode):
 
 
 def _linear_model(problem, nominal):
-    """Ã_t, B̃_t, d_t of math.md §12.1 about ``nominal``, built directly from G_t and c_t."""
+    """Ã_t, B̃_t, d_t of docs/theory.md §12.1 about ``nominal``, built directly from G_t and c_t."""
     h, b1 = problem.dt, problem.b1
     eye = np.eye(7)
     a = np.block([[eye, h * eye], [np.zeros((7, 7)), eye]])
@@ -230,7 +230,7 @@ def test_iteration_converges_on_three_targets_with_large_rotations(rng, control_
 def test_target_almost_half_a_turn_away_is_reached_without_spinning(angle):
     """Regression: with the hemisphere-flipping Log in the rollout, overshooting half a turn away from
     the first nominal flipped the feedback error and the iteration settled on a spinning reference
-    0.43 rad off the target (math.md §2.2's flip is for orientations, not for a rollout's coordinates)."""
+    0.43 rad off the target (docs/theory.md §2's flip is for orientations, not for a rollout's coordinates)."""
     start = robot_state([0.4, 0.0, 0.3], rotated(0.2, [0, 0, 1]))
     target = robot_state([0.45, 0.05, 0.25], quaternion.multiply(start[3:7], rotated(angle, [1, 0.3, 0])))
     covariance = np.diag([1e-4] * 3 + [2.5e-5] * 3 + [1e-6])
@@ -293,7 +293,7 @@ def test_outputs_satisfy_the_manifold_dynamics(rng, b_mode):
 
 @pytest.mark.parametrize("b_mode", ["paper", "exact"])
 def test_rollout_applies_the_feedback_law_with_transports(rng, b_mode):
-    """The float-level rollout equals math.md §12.1's law written with the manifold functions."""
+    """The float-level rollout equals docs/theory.md §12.1's law written with the manifold functions."""
     means, covariances, start = three_targets(rng, 40)
     velocity = np.concatenate([rng.normal(scale=0.05, size=3), rng.normal(scale=0.5, size=3), [0.01]])
     problem = problem_module.tracking_problem(means, covariances, start, velocity, DT, lqt.TrackingOptions(0.1, 0.0, b_mode))
@@ -357,7 +357,7 @@ def test_default_reference_is_smooth_and_reaches_the_last_component(rng):
     error = manifold.log(means[-1], result.states[-1])
     assert np.linalg.norm(error[:3]) < 0.005   # half the 1 cm std of the last component
     assert np.linalg.norm(error[3:6]) < 0.025  # half its 0.05 S³-rad std
-    # The placeholder r = 1e-3 of math.md §12 snaps to each component: much larger accelerations.
+    # A small r = 1e-3 (docs/theory.md §12.4) snaps to each component: much larger accelerations.
     stiff = lqt.track(means, covariances, start, options=lqt.TrackingOptions(control_weight=1e-3))
     assert np.linalg.norm(stiff.controls[:, :3], axis=1).max() > 3 * acceleration.max()
 

@@ -1,4 +1,4 @@
-"""Modified HSMM Viterbi, eq. (3): math.md §9 and check 9 of §16."""
+"""Modified HSMM Viterbi, eq. (3): docs/theory.md §9 and check 9 of §16."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""KL divergences and eq. (4) transition weights (math.md §10, §16 checks 8 and 12)."""
+"""KL divergences and eq. (4) transition weights (docs/theory.md §10, §16 checks 8 and 12)."""
 
 from __future__ import annotations
 
@@ -150,7 +150,7 @@ def test_single_component_gmm_divergences_equal_the_exact_kl(rng, on_manifold):
 
 
 def test_gmm_divergences_against_hand_computation(rng):
-    """Two-component Euclidean GMMs: the formulas of math.md §10 written out with explicit loops."""
+    """Two-component Euclidean GMMs: the formulas of docs/theory.md §10 written out with explicit loops."""
     pi, mf, sf = random_gmm(rng, 2, on_manifold=False, d=3)
     omega, mg, sg = random_gmm(rng, 3, on_manifold=False, d=3)
     d_var = 0.0

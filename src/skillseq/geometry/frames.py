@@ -1,7 +1,7 @@
 """Frames (task parameters): object poses acting on robot states and poses by rigid motion.
 
 A frame is the world pose ``X = (t, q)`` of an entity, a 7-vector ``[x, y, z, qw, qx, qy, qz]``.
-It acts on a point ``x = (p, q_x, e)`` of R³ × S³ × Rᵐ (math.md §4):
+It acts on a point ``x = (p, q_x, e)`` of R³ × S³ × Rᵐ (docs/theory.md §4):
 
     f_X(x)   = (R(q) p + t,  q ⊗ q_x,  e)            (local → world)
     f_X⁻¹(x) = (R(q)ᵀ (p − t),  q* ⊗ q_x,  e)        (world → local)

@@ -4,7 +4,7 @@ A point is ``[p (3), q (4, w-first), e (m)]`` and a tangent vector ``[vp (3), vq
 robot states (m = 1, points ``(..., 8)``, tangents ``(..., 7)``) and object poses (m = 0, points
 ``(..., 7)``, tangents ``(..., 6)``) use the same functions; the extra size m is read from the last axis.
 
-A tangent vector ``w`` of S³ at ``x`` stands for the embedded vector ``x ⊗ (0, w)`` (math.md §2.2):
+A tangent vector ``w`` of S³ at ``x`` stands for the embedded vector ``x ⊗ (0, w)`` (docs/theory.md §2):
 
 * ``Exp_x(w) = x ⊗ (cos‖w‖, sin‖w‖ w/‖w‖)``
 * ``Log_x(y) = Log_e(x* ⊗ y)`` with the hemisphere of ``y`` chosen nearest ``x`` (double cover), so

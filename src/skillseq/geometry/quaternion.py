@@ -1,7 +1,7 @@
 """Unit quaternions in (w, x, y, z) order with the Hamilton product.
 
 All functions are batched over leading axes: a quaternion array has shape ``(..., 4)``.
-Conventions (math.md §2.1):
+Conventions (docs/theory.md §2):
 
 * ``(a0, a) ⊗ (b0, b) = (a0 b0 − a·b, a0 b + b0 a + a × b)``
 * ``R(q)`` is the active rotation: ``R(q) v = Im(q ⊗ (0, v) ⊗ q*)``, ``R(q1 ⊗ q2) = R(q1) R(q2)``.

@@ -1,1 +1,1 @@
-"""TP-HSMM models: parameters, learning, duration tables and condition models (math.md §6, §7)."""
+"""TP-HSMM models: parameters, learning, duration tables and condition models (docs/theory.md §6, §7)."""

@@ -1,4 +1,4 @@
-"""Condition models Γ = {Γ_1, Γ_T, Γ_1T} of a skill (paper §V-B.1, Schwenkel et al. 2019; math.md §7).
+"""Condition models Γ = {Γ_1, Γ_T, Γ_1T} of a skill (paper §V-B.1, Schwenkel et al. 2019; docs/theory.md §7).
 
 They describe the system state around a skill, per initial or final component of its TP-HSMM:
 
@@ -9,14 +9,14 @@ They describe the system state around a skill, per initial or final component of
 * **effect** ``Γ_1T(k_f)[o][p]`` — where entity ``o`` (an object, or the robot ``"r"``) is at the end of
   those demonstrations, seen from where frame ``p`` was at the *start* ("what the skill does to o").
 
-Frame sets [decision, math.md §7], with TP_a the skill's frames:
+Frame sets [decision, docs/theory.md §7], with TP_a the skill's frames:
 ``P_1 = P_T = (TP_a \\ {r}) ∪ {g}``, ``P_1T = TP_a ∪ {r, g}``, moved entities ``O_1T = objects(TP_a) ∪ {r}``.
 Every entry is one Gaussian (a one-component GMM): on R³×S³×R¹ for robot states (mean ``(8,)``,
 covariance ``(7, 7)``), on R³×S³ for object poses (``(7,)``, ``(6, 6)``), fitted by Karcher mean and
 covariance with the condition-model regularization :data:`~skillseq.stats.gaussian.CONDITION_REGULARIZATION`
 (a component reached by a single demonstration gets exactly that covariance).
 
-Composed models (math.md §11 step 5) carry condition models of the same shape, indexed by the
+Composed models (docs/theory.md §11 step 5) carry condition models of the same shape, indexed by the
 composed model's components and with effect frames re-expressed in the initial state of the whole
 sequence; :mod:`skillseq.planning.cascade` builds them.
 """
@@ -69,7 +69,7 @@ def effect_entities(skill_frames: Sequence[str]) -> tuple[str, ...]:
 
 @dataclass(frozen=True, eq=False)
 class ConditionModels:
-    """Γ of a skill or a composed task (math.md §7); treat the mappings as read-only.
+    """Γ of a skill or a composed task (docs/theory.md §7); treat the mappings as read-only.
 
     Attributes:
         precondition: ``{k_i: {p: Gaussian on M_R}}`` for every initial component k_i.
@@ -107,7 +107,7 @@ class ConditionModels:
             for k, by_frame in table.items():
                 if GLOBAL_FRAME not in by_frame:
                     raise InvalidInput(f"{where}: {kind} of component {k} lacks the global frame 'g' "
-                                       f"(math.md §10 needs it in every common frame set)")
+                                       f"(docs/theory.md §10 needs it in every common frame set)")
         if not entries:
             return
         for kind, table in tables:
@@ -123,7 +123,7 @@ class ConditionModels:
 def learn_conditions(starts: Sequence[State], ends: Sequence[State], first_components: Sequence[int],
                      last_components: Sequence[int], skill_frames: Sequence[str],
                      regularization: np.ndarray = gaussian.CONDITION_REGULARIZATION) -> ConditionModels:
-    """Fit Γ_1, Γ_T and Γ_1T from the demonstrations' first and last system states (math.md §7).
+    """Fit Γ_1, Γ_T and Γ_1T from the demonstrations' first and last system states (docs/theory.md §7).
 
     With ``D(k) = {m : s^m_1 = k}`` (initial) or ``{m : s^m_{T_m} = k}`` (final), X^m_{p,1} and X^m_{p,T}
     the world poses of frame p at the start and at the end of demo m:

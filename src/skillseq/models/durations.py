@@ -1,4 +1,4 @@
-"""Duration probabilities of an HSMM: truncated, renormalized Gaussian pmfs (math.md §6.6).
+"""Duration probabilities of an HSMM: truncated, renormalized Gaussian pmfs (docs/theory.md §6.6).
 
 The paper writes p_j(d) = N(d | μ_j^D, σ_j^D) inside eq. (3). Evaluated on the integer durations
 d = 1..D_max and renormalized there, it becomes a proper pmf, which is what the Viterbi recursion of
@@ -14,7 +14,7 @@ import numpy as np
 from skillseq import validation
 from skillseq.errors import InvalidInput
 
-#: D_max covers μ + this many standard deviations (math.md §6.6).
+#: D_max covers μ + this many standard deviations (docs/theory.md §6.6).
 DURATION_SUPPORT_SIGMAS = 4.0
 
 
@@ -26,7 +26,7 @@ def _checked(duration_mean: object, duration_std: object) -> tuple[np.ndarray, n
 
 
 def max_duration(duration_mean: np.ndarray, duration_std: np.ndarray, horizon: int) -> int:
-    """Largest duration D_max the duration table keeps (math.md §6.6, used by eq. (3)).
+    """Largest duration D_max the duration table keeps (docs/theory.md §6.6, used by eq. (3)).
 
     D_max = min(T, max_k ⌈μ_D,k + 4 σ_D,k⌉), and at least 1.
 
@@ -45,7 +45,7 @@ def max_duration(duration_mean: np.ndarray, duration_std: np.ndarray, horizon: i
 
 
 def duration_log_pmf(duration_mean: np.ndarray, duration_std: np.ndarray, horizon: int) -> np.ndarray:
-    """Log pmf of every component's duration on d = 1..D_max (math.md §6.6; p_j(d) of eq. (3)).
+    """Log pmf of every component's duration on d = 1..D_max (docs/theory.md §6.6; p_j(d) of eq. (3)).
 
     log p_k(d) = −½((d − μ_D,k)/σ_D,k)² − logsumexp_{d'=1..D_max}(−½((d' − μ_D,k)/σ_D,k)²),
     with D_max = :func:`max_duration` (μ, σ, T). Each row is a proper pmf on {1..D_max}: the Gaussian

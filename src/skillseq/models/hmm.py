@@ -1,4 +1,4 @@
-"""HMM inference in log space for learning: forward–backward and Viterbi (math.md §6.4, §6.5).
+"""HMM inference in log space for learning: forward–backward and Viterbi (docs/theory.md §6.4, §6.5).
 
 These are the standard (self-transition) HMM recursions used while learning a TP-HSMM; planning with
 explicit durations and missing observations is :func:`skillseq.planning.hsmm_viterbi`.
@@ -30,7 +30,7 @@ class Posteriors:
 
 
 def forward_backward(log_emission: np.ndarray, lengths: np.ndarray, init: np.ndarray, trans: np.ndarray) -> Posteriors:
-    """Log-space forward–backward (Baum–Welch E-step), math.md §6.4.
+    """Log-space forward–backward (Baum–Welch E-step), docs/theory.md §6.4.
 
     ``ℓα_1(k) = log π_k + log b_k(1)``, ``ℓα_t(k) = log b_k(t) + logsumexp_h(ℓα_{t−1}(h) + log a_hk)``;
     ``ℓβ_T(k) = 0``, ``ℓβ_t(h) = logsumexp_k(log a_hk + log b_k(t+1) + ℓβ_{t+1}(k))``.

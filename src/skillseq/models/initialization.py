@@ -1,4 +1,4 @@
-"""Initial hard assignments of samples to components before EM (math.md §6.3).
+"""Initial hard assignments of samples to components before EM (docs/theory.md §6.3).
 
 * :func:`kbins_labels` — single-branch skills: every demonstration is cut into K equal time slices and
   slice k goes to component k (Calinon's k-bins).
@@ -7,8 +7,8 @@
   gripper, and the phase ``t / T_m``. Branches then separate by where they go in the frames, not by time
   alone.
 
-[decision] The orientation features are the entries of the rotation matrix R(q), not ``Log_e(q)`` as in
-math.md §6.3: ``Log_e`` jumps between ±(π/2)n where a demonstration passes a half turn (common for a tool
+[decision] The orientation features are the entries of the rotation matrix R(q), not ``Log_e(q)``
+(docs/theory.md §6.3): ``Log_e`` jumps between ±(π/2)n where a demonstration passes a half turn (common for a tool
 pointing down, q ≈ (0, 1, 0, 0)), which splits one phase of a demonstration into two alternating clusters;
 R(q) is smooth and the same for q and −q.
 """

@@ -1,4 +1,4 @@
-"""Learning a TP-HSMM from demonstrations in several frames (math.md §6.3–§6.5).
+"""Learning a TP-HSMM from demonstrations in several frames (docs/theory.md §6.3–§6.5).
 
 1. Initialize hard assignments (k-bins for one branch, k-means++ for several; :mod:`.initialization`)
    and per-frame Gaussians from them.
@@ -25,7 +25,7 @@ from skillseq.models.tphsmm import TPHSMM, Provenance
 from skillseq.stats import gaussian
 
 DEFAULT_MIN_DURATION_STD = 2.0
-"""σ_min in time steps: σ_D = sqrt(var(D) + σ_min²) (math.md §6.5)."""
+"""σ_min in time steps: σ_D = sqrt(var(D) + σ_min²) (docs/theory.md §6.5)."""
 
 
 TRANSITION_FLOOR = 1e-8
@@ -177,7 +177,7 @@ def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple[n
     """Weighted Karcher means and covariances of all components in all frames.
 
     ``by_frame (P, N, 8)``, ``weights (K, N)`` → ``means (K, P, 8)``, ``covariances (K, P, 7, 7)``.
-    A component whose total weight is below 1e-8 keeps its previous parameters (math.md §6.4).
+    A component whose total weight is below 1e-8 keeps its previous parameters (docs/theory.md §6.4).
     """
     n_components = weights.shape[0]
     mass = weights.sum(axis=1)
@@ -211,7 +211,7 @@ def _segments(sequence: np.ndarray) -> list[tuple[int, int]]:
 
 def _hsmm_from_sequences(sequences: list[np.ndarray], frames: Sequence[str], means: np.ndarray, covariances: np.ndarray,
                          lengths: np.ndarray, min_duration_std: float, skill_name: str) -> tuple[TPHSMM, list[np.ndarray]]:
-    """Count initial components, transitions, exits and durations from decoded sequences (math.md §6.5)."""
+    """Count initial components, transitions, exits and durations from decoded sequences (docs/theory.md §6.5)."""
     n_components = means.shape[0]
     n_init = np.zeros(n_components)
     n_trans = np.zeros((n_components, n_components))

@@ -1,4 +1,4 @@
-"""The TP-HSMM parameter set Θ (paper §III-B, math.md §6.1) and its global Gaussians (eq. (1)).
+"""The TP-HSMM parameter set Θ (paper §III-B, docs/theory.md §6.1) and its global Gaussians (eq. (1)).
 
 A component k has one or more *factors* ``(frame, μ, Σ)``: a Gaussian on R³×S³×R¹ expressed in the
 local coordinates of a frame (an entity's pose at the start of the skill or task). A learned skill has
@@ -39,7 +39,7 @@ from skillseq.stats.product import gaussian_product
 
 @dataclass(frozen=True)
 class Provenance:
-    """Where a component of a (possibly composed) model comes from (math.md §11 step 6).
+    """Where a component of a (possibly composed) model comes from (docs/theory.md §11 step 6).
 
     Attributes:
         position: index of the skill in the task sequence (0 for a single skill).
@@ -95,7 +95,7 @@ class TPHSMM:
 
     @property
     def initial_components(self) -> np.ndarray:
-        """Indices ``{k : π_k > 0}`` (math.md §6.5), ascending."""
+        """Indices ``{k : π_k > 0}`` (docs/theory.md §6.5), ascending."""
         return np.flatnonzero(self.init > 0)
 
     @property
@@ -130,7 +130,7 @@ class TPHSMM:
         return stacked
 
     def global_gaussians(self, frame_poses: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """World Gaussians of all components for the given frame poses (eq. (1), math.md §5).
+        """World Gaussians of all components for the given frame poses (eq. (1), docs/theory.md §5).
 
         Every factor ``(p, μ, Σ)`` is transformed to ``(f_{X_p}(μ), A_p Σ A_pᵀ)`` and the factors of a
         component are multiplied.
@@ -147,7 +147,7 @@ class TPHSMM:
         return gaussian_product(means, covariances, mask)
 
     def duration_log_pmf(self, horizon: int) -> np.ndarray:
-        """``log p_k(d)`` for d = 1..D_max (math.md §6.6), shape ``(K, D_max)``."""
+        """``log p_k(d)`` for d = 1..D_max (docs/theory.md §6.6), shape ``(K, D_max)``."""
         return duration_log_pmf(self.duration_mean, self.duration_std, horizon)
 
     def log_parameters(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""Cascading TP-HSMMs (the paper's Alg. 1, math.md §11): transitions between skills by eq. (4) (§10) and
+"""Cascading TP-HSMMs (the paper's Alg. 1, docs/theory.md §11): transitions between skills by eq. (4) (§10) and
 the frame change of eq. (5).
 
 ``cascade(Θ₁, Γ₁, Θ₂, Γ₂)`` appends one copy of Θ₂ per final component f_c of Θ₁ (ascending), so that
@@ -46,19 +46,19 @@ _PADDING_MEAN = np.r_[IDENTITY_POSE, 0.0]
 
 @dataclass(frozen=True)
 class CascadeOptions:
-    """How skills are joined (math.md §10, §11).
+    """How skills are joined (docs/theory.md §10, §11).
 
     Attributes:
         temperature: τ_KL > 0 of ``exp(−c/τ_KL)``; 1 is the paper's eq. (4). KL divergences between tight
             condition Gaussians are tens to hundreds of nats, so the softmax is nearly hard at τ = 1;
             larger τ softens it.
         divergence: Hershey–Olsen ``"variational"`` approximation (default) or ``"matched"`` bound of the KL
-            between condition GMMs. Condition entries are single Gaussians (math.md §15.7), for which both
+            between condition GMMs. Condition entries are single Gaussians (docs/theory.md §15), for which both
             are the exact manifold KL, so today the choice does not change the result; it is recorded
             with the task (see :func:`junction_costs`).
         transition_weighting: ``"paper"`` — softmax over Θ₂'s initial components, so every final component
             passes its whole exit mass on; ``"feasibility"`` — ``exp(−c/τ)`` unnormalized, so a junction
-            whose final state matches no precondition loses probability (math.md §10); ``"relative"`` —
+            whose final state matches no precondition loses probability (docs/theory.md §10); ``"relative"`` —
             those weights divided by their largest row sum: the same plans as "feasibility" without
             underflowing to an infeasible task when every cost of a junction is large (:func:`skillseq.stats.kl.transition_log_weights`).
         prune_below: eq. (4) weights below this threshold become 0 (paper §VI-C); 0 disables pruning.
@@ -118,12 +118,12 @@ class CascadeResult:
 
 def junction_costs(final_conditions: Mapping[int, FrameGaussians], final: np.ndarray,
                    preconditions: Mapping[int, FrameGaussians], initial: np.ndarray) -> np.ndarray:
-    """``c(k_f, k_i) = Σ_{p ∈ P_c} D(Γ_T,₁^{(p)}(k_f) ‖ Γ_1,₂^{(p)}(k_i))`` (eq. (4), math.md §10).
+    """``c(k_f, k_i) = Σ_{p ∈ P_c} D(Γ_T,₁^{(p)}(k_f) ‖ Γ_1,₂^{(p)}(k_i))`` (eq. (4), docs/theory.md §10).
 
     P_c are the frames (entities) both condition models have; the global frame is always among them.
-    Every entry is a one-component GMM (math.md §15.7), for which the Hershey–Olsen variational
+    Every entry is a one-component GMM (docs/theory.md §15), for which the Hershey–Olsen variational
     approximation and the matched bound (:attr:`CascadeOptions.divergence`) both equal the exact
-    manifold KL, ``KL_M`` evaluated in the tangent space of the first argument (math.md §10, §16 check 8);
+    manifold KL, ``KL_M`` evaluated in the tangent space of the first argument (docs/theory.md §10, §16 check 8);
     so all pairs and frames are evaluated in one batched :func:`skillseq.stats.kl.kl_manifold` call.
 
     Args:
@@ -162,7 +162,7 @@ def resolve_frame(entity: str, effect: Mapping[str, FrameGaussians], anchors: Ma
     * an entity the effect model predicts (it was moved by the skills so far; the robot always is): the
       anchor p̂ = argmin over the frames p' of the prediction of the pose covariance's log det (6×6,
       gripper dropped), ties broken in favour of p' = entity, then ``g``, then the listed order
-      [decision, math.md §11 step 4] — or ``anchors[entity]`` if given; Y = that prediction's mean pose;
+      [decision, docs/theory.md §11 step 4] — or ``anchors[entity]`` if given; Y = that prediction's mean pose;
     * any other entity was not moved: its own frame, identity pose.
 
     Args:
@@ -317,7 +317,7 @@ def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, se
 
 def _composed_effects(second: Mapping[str, FrameGaussians], first: list[Mapping[str, FrameGaussians]],
                       anchor_of: Callable[[int, str], tuple[str, np.ndarray]]) -> list[dict[str, dict[str, Gaussian]]]:
-    """Γ̂_1T of one final component of Θ₂ in every copy c (math.md §11 step 5), transformed in one batch.
+    """Γ̂_1T of one final component of Θ₂ in every copy c (docs/theory.md §11 step 5), transformed in one batch.
 
     Entities Θ₂ moves: each entry (p, N) becomes (p̂, N ⊗ Y) with copy c's anchor of p; when two entries
     land in the same frame the more certain one (smaller pose log det) is kept. Entities only Θ₁ moved

@@ -1,9 +1,9 @@
-"""Modified HSMM Viterbi decoding (the paper's eq. (3); math.md §9).
+"""Modified HSMM Viterbi decoding (the paper's eq. (3); docs/theory.md §9).
 
 Finds the jointly most probable segmentation of T time steps into component segments of an explicit-
 duration HSMM, in log space, for any (T, K) emission table. The planning use is the table that is zero
 except at the first and last step (only ξ_1 and ξ_T observed), but full tables work the same way, which
-makes plain HSMM/HMM decoding a special case (math.md §16 check 9).
+makes plain HSMM/HMM decoding a special case (docs/theory.md §16 check 9).
 
 Recursion, with t = 1..T counting elapsed steps and S_j(t) = Σ_{t' ≤ t} log b_j(t'), S_j(0) = 0:
 
@@ -187,12 +187,12 @@ def hsmm_viterbi(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.n
                  log_duration: np.ndarray, restrict_final: bool = True) -> ViterbiResult:
     """Most probable state sequence of an HSMM given an emission table: modified Viterbi, eq. (3).
 
-    Log-space max-product recursion of math.md §9 over segment ends (see the module docstring):
+    Log-space max-product recursion of docs/theory.md §9 over segment ends (see the module docstring):
     ψ_0(j) = log π_j; δ_t(j) = max_{d ≤ min(t, D)} [ψ_{t−d}(j) + log p_j(d) + S_j(t) − S_j(t−d)] with
     prefix sums S of ``log_emission``; ψ_t(j) = max_{i≠j} [δ_t(i) + log a_ij] over the edges with
     a_ij > 0 (the diagonal of ``log_trans`` is ignored: an HSMM re-enters a state only through its
     duration); termination j* = argmax_j [δ_T(j) + log ε_j] (``restrict_final=True``: the path must end
-    in a final component, math.md §15.6) or argmax_j δ_T(j) (the paper's plain eq. (3)); backtracking
+    in a final component, docs/theory.md §15) or argmax_j δ_T(j) (the paper's plain eq. (3)); backtracking
     through the recorded argmax durations and predecessors. Ties go to the lowest index: the lowest
     component at the end and as predecessor, the shortest duration.
 

@@ -1,4 +1,4 @@
-"""Riemannian Gaussians on R³ × S³ × Rᵐ (math.md §3, §4).
+"""Riemannian Gaussians on R³ × S³ × Rᵐ (docs/theory.md §3, §4).
 
 A Gaussian is a pair ``(μ, Σ)``: a mean point ``μ (n,)`` (n = 8 for robot states, 7 for object
 poses) and a covariance ``Σ (d, d)`` (d = n − 1) in the tangent space at μ, in the left-trivialized
@@ -34,7 +34,7 @@ def regularization_for(dim: int, regularization: np.ndarray = TRAJECTORY_REGULAR
 
 
 def cholesky(covariance: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factors of covariances ``(..., d, d)``, with a regularized retry (math.md §3).
+    """Lower Cholesky factors of covariances ``(..., d, d)``, with a regularized retry (docs/theory.md §3).
 
     Failing matrices get ``10⁻¹⁰ · tr(Σ)/d · I`` added, ×10 each retry, at most 6 times; then
     :class:`NumericalError` is raised.
@@ -111,7 +111,7 @@ def _all_pairs_log(means: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def karcher_mean(points: np.ndarray, weights: np.ndarray | None = None, initial: np.ndarray | None = None,
                  max_iterations: int = 100, tol: float = 1e-10) -> np.ndarray:
-    """Weighted Karcher (Fréchet) mean by Gauss–Newton: ``μ ← Exp_μ(Σ_n w_n Log_μ(x_n))`` (math.md §3).
+    """Weighted Karcher (Fréchet) mean by Gauss–Newton: ``μ ← Exp_μ(Σ_n w_n Log_μ(x_n))`` (docs/theory.md §3).
 
     Args:
         points: ``(N, n)`` points; weights: ``(N,)`` non-negative (normalized here; default uniform);
@@ -199,7 +199,7 @@ def fit(points: np.ndarray, weights: np.ndarray | None = None, regularization: n
 
 
 def transform(mean: np.ndarray, covariance: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Push a Gaussian forward by a frame: ``(μ, Σ) ⊗ X = (f_X(μ), A_X Σ A_Xᵀ)`` (math.md §4, paper eq. (1)).
+    """Push a Gaussian forward by a frame: ``(μ, Σ) ⊗ X = (f_X(μ), A_X Σ A_Xᵀ)`` (docs/theory.md §4, paper eq. (1)).
 
     ``mean (..., n)``, ``covariance (..., d, d)``, ``frame (..., 7)`` (broadcast) → the world Gaussian.
     """

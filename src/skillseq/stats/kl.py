@@ -1,6 +1,6 @@
 """Kullback–Leibler divergences between Gaussians and GMMs, and the skill-transition weights of eq. (4).
 
-Everything follows math.md §10:
+Everything follows docs/theory.md §10:
 
 * Euclidean Gaussians (d-dim), closed form
   ``KL(N₀‖N₁) = ½[tr(Σ₁⁻¹Σ₀) + (m₁−m₀)ᵀΣ₁⁻¹(m₁−m₀) − d + log det Σ₁ − log det Σ₀]``,
@@ -45,7 +45,7 @@ __all__ = [
 
 def _cholesky(cov: np.ndarray, what: str) -> np.ndarray:
     """Lower Cholesky factors ``(..., d, d)`` via :func:`skillseq.stats.gaussian.cholesky` (regularized
-    retry of math.md §3), with the failing argument named in the error."""
+    retry of docs/theory.md §3), with the failing argument named in the error."""
     try:
         return gaussian.cholesky(cov)
     except NumericalError as exc:
@@ -82,7 +82,7 @@ def _is_manifold(mean_dim: int, cov_dim: int, name: str) -> bool:
 
 
 def kl_gaussian(mean0: np.ndarray, cov0: np.ndarray, mean1: np.ndarray, cov1: np.ndarray) -> np.ndarray:
-    """Closed-form ``KL(N(m₀,Σ₀) ‖ N(m₁,Σ₁))`` between Euclidean Gaussians (math.md §10), batched.
+    """Closed-form ``KL(N(m₀,Σ₀) ‖ N(m₁,Σ₁))`` between Euclidean Gaussians (docs/theory.md §10), batched.
 
     ``KL = ½[tr(Σ₁⁻¹Σ₀) + δᵀΣ₁⁻¹δ − d + log det Σ₁ − log det Σ₀]`` with ``δ = m₁ − m₀``. With Cholesky
     factors ``Σᵢ = LᵢLᵢᵀ``: ``tr(Σ₁⁻¹Σ₀) = ‖L₁⁻¹L₀‖²_F``, ``δᵀΣ₁⁻¹δ = ‖L₁⁻¹δ‖²``,
@@ -91,7 +91,7 @@ def kl_gaussian(mean0: np.ndarray, cov0: np.ndarray, mean1: np.ndarray, cov1: np
     Args:
         mean0, mean1: means ``(..., d)``.
         cov0, cov1: covariances ``(..., d, d)``, symmetric positive definite (a nearly singular one is
-            regularized as in math.md §3).
+            regularized as in docs/theory.md §3).
         All leading axes broadcast.
     Returns:
         KL values ``(...)`` in nats. Rounding can make the exact value 0 come out as −1e-16; results are
@@ -124,12 +124,12 @@ def kl_gaussian(mean0: np.ndarray, cov0: np.ndarray, mean1: np.ndarray, cov1: np
 
 
 def kl_manifold(mean0: np.ndarray, cov0: np.ndarray, mean1: np.ndarray, cov1: np.ndarray) -> np.ndarray:
-    """``KL_M(N(μ₀,Σ₀) ‖ N(μ₁,Σ₁))`` on R³×S³×Rᵐ in the tangent space at μ₀ (math.md §10 [decision]), batched.
+    """``KL_M(N(μ₀,Σ₀) ‖ N(μ₁,Σ₁))`` on R³×S³×Rᵐ in the tangent space at μ₀ (docs/theory.md §10 [decision]), batched.
 
     ``KL_M = KL(N(0, Σ₀) ‖ N(Log_{μ₀}(μ₁), Γ_{μ₁→μ₀} Σ₁ Γ_{μ₁→μ₀}ᵀ))``: the second Gaussian is moved into
-    μ₀'s tangent space (mean offset by Log, covariance by parallel transport, math.md §3) because the
+    μ₀'s tangent space (mean offset by Log, covariance by parallel transport, docs/theory.md §3) because the
     expectation in the KL is taken under the first one. It is invariant under a common frame action
-    (``f_X`` on both means, ``A_X Σ A_Xᵀ`` on both covariances, math.md §4), since Log is equivariant
+    (``f_X`` on both means, ``A_X Σ A_Xᵀ`` on both covariances, docs/theory.md §4), since Log is equivariant
     (``Log_{f_X μ₀}(f_X μ₁) = A_X Log_{μ₀}(μ₁)``), Γ is unchanged and commutes with ``A_X``.
 
     Args:
@@ -150,7 +150,7 @@ def kl_manifold(mean0: np.ndarray, cov0: np.ndarray, mean1: np.ndarray, cov1: np
                            f"mean1 {mean1.shape}, cov1 {cov1.shape} (points of size D need (D-1)x(D-1) "
                            f"covariances)")
     offset, cov1_at_mean0 = gaussian.seen_from(mean0, mean1, cov1)
-    # Transport is orthogonal, but rounding breaks exact symmetry; symmetrize (math.md §3).
+    # Transport is orthogonal, but rounding breaks exact symmetry; symmetrize (docs/theory.md §3).
     cov1_at_mean0 = 0.5 * (cov1_at_mean0 + np.swapaxes(cov1_at_mean0, -1, -2))
     return kl_gaussian(np.zeros_like(offset), cov0, offset, cov1_at_mean0)
 
@@ -203,7 +203,7 @@ def _log(weights: np.ndarray) -> np.ndarray:
 
 def kl_gmm_variational(weights_f: np.ndarray, means_f: np.ndarray, covs_f: np.ndarray,
                        weights_g: np.ndarray, means_g: np.ndarray, covs_g: np.ndarray) -> float:
-    """Hershey–Olsen variational approximation ``D_var(f‖g)`` of the KL between two GMMs (math.md §10).
+    """Hershey–Olsen variational approximation ``D_var(f‖g)`` of the KL between two GMMs (docs/theory.md §10).
 
     With ``f = Σ_a π_a f_a`` and ``g = Σ_b ω_b g_b``:
 
@@ -233,7 +233,7 @@ def kl_gmm_variational(weights_f: np.ndarray, means_f: np.ndarray, covs_f: np.nd
 
 def kl_gmm_matched(weights_f: np.ndarray, means_f: np.ndarray, covs_f: np.ndarray,
                    weights_g: np.ndarray, means_g: np.ndarray, covs_g: np.ndarray) -> float:
-    """Hershey–Olsen matched bound ``D_mb(f‖g)`` (math.md §10).
+    """Hershey–Olsen matched bound ``D_mb(f‖g)`` (docs/theory.md §10).
 
     Each component of f is matched to ``m(a) = argmin_b [KL(f_a‖g_b) − log ω_b]``, then
 
@@ -271,7 +271,7 @@ def transition_log_weights(costs: np.ndarray, temperature: float = 1.0, mode: Tr
                            prune_below: float = 0.0) -> np.ndarray:
     """Log transition weights ``log ã(k_f, k_i)`` from a final component of Θ₁ to the initial ones of Θ₂.
 
-    ``costs[f, i] = c(k_f, k_i) = Σ_{p ∈ P_c} D_var(Γ_T,₁^{(p)}(k_f) ‖ Γ_1,₂^{(p)}(k_i))`` (math.md §10).
+    ``costs[f, i] = c(k_f, k_i) = Σ_{p ∈ P_c} D_var(Γ_T,₁^{(p)}(k_f) ‖ Γ_1,₂^{(p)}(k_i))`` (docs/theory.md §10).
 
     * ``mode="paper"`` (eq. (4)): ``ã(k_f, k_i) = exp(−c/τ) / Σ_{k'} exp(−c(k_f,k')/τ)``, a softmax over
       the initial components, computed by logsumexp; every row sums to 1.

@@ -1,4 +1,4 @@
-"""Product of Gaussians on R³ × S³ × Rᵐ: the paper's eq. (1) made Riemannian (math.md §5).
+"""Product of Gaussians on R³ × S³ × Rᵐ: the paper's eq. (1) made Riemannian (docs/theory.md §5).
 
 For factors ``(μ_i, Σ_i)`` already in the world frame, iterate at the current estimate μ:
 
