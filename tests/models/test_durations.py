@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from skillseq.errors import InvalidInput
-from skillseq.models.durations import duration_log_pmf, max_duration
+from skillseq.models.durations import duration_log_pmf, duration_support, max_duration
 
 
 def test_support_is_mu_plus_four_sigma_capped_by_the_horizon():
@@ -27,15 +27,29 @@ def test_values_are_the_renormalized_gaussian_density():
     log_pmf = duration_log_pmf(mu, sigma, 25)
     durations = np.arange(1, 26)
     density = norm.pdf(durations[None, :], mu[:, None], sigma[:, None])
+    lo, hi = np.maximum(np.ceil(mu - 4 * sigma), 1), np.minimum(np.ceil(mu + 4 * sigma), 25)   # ⌈μ ∓ 4σ⌉ in 1..T
+    density[(durations[None, :] < lo[:, None]) | (durations[None, :] > hi[:, None])] = 0.0
     np.testing.assert_allclose(np.exp(log_pmf), density / density.sum(axis=1, keepdims=True), rtol=1e-10, atol=1e-300)
     assert log_pmf[0].argmax() + 1 == 6
     assert log_pmf[2].argmax() + 1 == 25                            # mean beyond D_max: mass piles at D_max
-    assert np.all(np.diff(log_pmf[2]) > 0)
+    assert np.all(np.diff(log_pmf[2, 19:]) > 0)
 
 
-def test_far_tails_stay_finite():
+def test_support_is_mu_plus_minus_four_sigma_per_component():
+    mu, sigma = np.array([10.0, 4.0, 30.0]), np.array([1.5, 0.5, 2.5])
+    log_pmf = duration_log_pmf(mu, sigma, 25)
+    lo, hi = duration_support(mu, sigma, 25)
+    assert lo.tolist() == [4, 2, 20] and hi.tolist() == [16, 6, 25]    # ⌈μ ∓ 4σ⌉ within 1..T
+    durations = np.arange(1, log_pmf.shape[1] + 1)
+    inside = (durations >= lo[:, None]) & (durations <= hi[:, None])
+    assert np.all(np.isfinite(log_pmf[inside])) and np.all(log_pmf[~inside] == -np.inf)
+    # beyond the horizon everything piles on d = T
+    assert duration_support(np.array([90.0]), np.array([1.0]), 25) == (np.array([25]), np.array([25]))
+
+
+def test_far_tails_are_dropped():
     log_pmf = duration_log_pmf(np.array([2.0, 400.0]), np.array([0.05, 0.05]), 500)
-    assert np.all(np.isfinite(log_pmf))
+    assert np.isfinite(log_pmf).sum() == 4                          # {2, 3} and {400, 401}
     assert log_pmf[0, 1] == pytest.approx(0.0, abs=1e-12)           # essentially all mass at d = 2
     assert log_pmf[1, 399] == pytest.approx(0.0, abs=1e-12)
 
@@ -47,8 +61,10 @@ def test_check_14_every_row_is_a_pmf(duration_mean, sigma_scale, horizon):
     log_pmf = duration_log_pmf(duration_mean, duration_std, horizon)
     assert log_pmf.shape == (duration_mean.size, max_duration(duration_mean, duration_std, horizon))
     assert log_pmf.shape[1] <= horizon
-    assert np.all(np.isfinite(log_pmf)) and np.all(log_pmf <= 1e-12)
+    assert np.all(log_pmf <= 1e-12) and np.all(np.isfinite(log_pmf).any(axis=1))
     np.testing.assert_allclose(np.exp(log_pmf).sum(axis=1), 1.0, atol=1e-12)
+    finite = np.isfinite(log_pmf)                                   # one contiguous run per row
+    assert np.all(np.diff(finite.astype(int), axis=1).clip(0, None).sum(axis=1) <= 1)
 
 
 @pytest.mark.parametrize("duration_mean, duration_std, horizon, message", [

@@ -515,3 +515,21 @@ def test_bad_means_are_named_with_their_index():
     arguments["means"][1, 0] = np.inf
     with pytest.raises(InvalidInput, match=r"means: non-finite value inf at index \(1, 0\)"):
         lqt.track_batch(**arguments)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), b_mode=st.sampled_from(["paper", "exact"]), n_steps=st.integers(2, 60))
+def test_compiled_riccati_recursion_agrees_with_the_numpy_reference(seed, b_mode, n_steps):
+    """The compiled backward pass (sparse [Ā | B̄], Cholesky of H) gives the numpy reference's gains, for a
+    curved nominal that does not satisfy the dynamics and coupled covariances."""
+    rng = np.random.default_rng(seed)
+    means, covariances, start = three_targets(rng, n_steps, angles=tuple(rng.uniform(0.2, 3.0, 3)))
+    problem = problem_module.tracking_problem(
+        means, covariances, start, rng.normal(scale=0.05, size=7), DT,
+        lqt.TrackingOptions(rng.uniform(0.01, 2.0), rng.choice([0.0, 1e4]), b_mode))
+    nominal = manifold.exp(start, np.linspace(0, 1, n_steps)[:, None] * manifold.log(start, means[-1]))
+    nominal[1:, :3] += 0.01 * rng.normal(size=(n_steps - 1, 3))
+    stacked, augmented = riccati.local_problem(problem, nominal)
+    compiled = riccati.backward(stacked, augmented, problem.control_weight)
+    reference = riccati.backward_reference(stacked, augmented, problem.control_weight)
+    np.testing.assert_allclose(compiled, reference, rtol=1e-9, atol=1e-9 * np.abs(reference).max())

@@ -493,3 +493,90 @@ def test_property_a_common_emission_offset_shifts_the_score_only(parameters, row
     assert result.log_likelihood == pytest.approx(reference.log_likelihood + offset, abs=1e-9)
     # the old optimum is still optimal (the new path may differ only within rounding of a tie)
     assert path_log_probability(reference.segments, *shifted, True) == pytest.approx(result.log_likelihood, abs=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------------
+# the compiled kernel against the plain numpy reference
+
+
+def banded_model(rng, n_components, n_steps, sparsity, impossible, observed_rows):
+    """A random model with per-component duration supports (−inf outside a random band) and an emission
+    table that is zero except at ``observed_rows`` (planning observes ξ_1 and ξ_T only)."""
+    log_emission, log_init, log_trans, log_exit, _ = random_model(rng, n_components, n_steps, 1, sparsity, impossible)
+    max_duration = int(rng.integers(1, 12))
+    durations = np.arange(1, max_duration + 1)
+    lo = rng.integers(1, max_duration + 1, n_components)
+    hi = np.minimum(lo + rng.integers(0, 5, n_components), max_duration)
+    log_duration = rng.normal(-2.0, 1.0, (n_components, max_duration))
+    log_duration[(durations < lo[:, None]) | (durations > hi[:, None])] = NEG_INF
+    log_duration -= np.logaddexp.reduce(log_duration, axis=1, keepdims=True)
+    hidden = np.setdiff1d(np.arange(n_steps), observed_rows)
+    log_emission[hidden] = 0.0
+    return log_emission, log_init, log_trans, log_exit, log_duration
+
+
+def outcome(decode, model, restrict_final):
+    try:
+        result = decode(*model, restrict_final=restrict_final)
+    except InfeasibleHorizon as exc:
+        return "infeasible", str(exc)
+    return result.log_likelihood, result.path.tolist(), [tuple(s) for s in result.segments]
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 9), st.integers(1, 60), st.sampled_from([0.0, 0.5, 0.8]),
+       st.sampled_from([0.0, 0.1]), st.booleans(), st.booleans())
+def test_property_compiled_kernel_equals_the_numpy_reference(seed, n_components, n_steps, sparsity, impossible,
+                                                             sparse_rows, restrict_final):
+    """Same score, path, segments and error to the last bit, with banded durations, unreachable cells, −inf
+    emissions, and the sparse-row entry point (only ξ_1 and ξ_T observed) against the dense reference."""
+    rng = np.random.default_rng(seed)
+    rows = np.unique([0, n_steps - 1]) if sparse_rows else np.arange(n_steps)
+    model = banded_model(rng, n_components, n_steps, sparsity, impossible, rows)
+    expected = outcome(viterbi_module.decode_reference, model, restrict_final)
+    assert outcome(hsmm_viterbi, model, restrict_final) == expected
+    log_emission, log_init, log_trans, log_exit, log_duration = model
+
+    def observed(*_, restrict_final):
+        graph = viterbi_module.hsmm_graph(log_init, log_trans, log_exit)
+        return viterbi_module.viterbi_observed(graph, log_duration, n_steps, rows, log_emission[rows], restrict_final)
+    assert outcome(observed, model, restrict_final) == expected
+
+
+def test_compiled_kernel_equals_the_reference_on_a_composed_chain_model():
+    """A long chain of branches (the shape of a composed task) with duration supports: many cells are
+    unreachable and skipped; the result must not change."""
+    rng = np.random.default_rng(5)
+    n_chains, length, n_steps = 6, 8, 300
+    n_components = n_chains * length
+    trans = np.zeros((n_components, n_components))
+    for c in range(n_chains):
+        for k in range(length - 1):
+            trans[c * length + k, c * length + k + 1] = 1.0
+        if c + 1 < n_chains:                            # chains hang off each other's ends
+            trans[c * length + length - 1, (c + 1) * length] = 0.5
+    exit_ = np.zeros(n_components)
+    exit_[length - 1::length] = 0.5
+    exit_[-1] = 1.0
+    init = np.zeros(n_components)
+    init[0] = 1.0
+    log_duration = duration_log_pmf(rng.uniform(4, 9, n_components), rng.uniform(0.5, 2.0, n_components), n_steps)
+    log_emission = np.zeros((n_steps, n_components))
+    log_emission[[0, -1]] = rng.normal(-5.0, 3.0, (2, n_components))
+    model = (log_emission, log(init), log(trans), log(exit_), log_duration)
+    expected = outcome(viterbi_module.decode_reference, model, True)
+    assert expected[0] != "infeasible"
+    assert outcome(hsmm_viterbi, model, True) == expected
+
+
+def test_observed_rows_are_checked():
+    graph = viterbi_module.hsmm_graph(log([1.0, 0.0]), log([[0.0, 1.0], [0.0, 0.0]]), log([0.0, 1.0]))
+    duration = np.zeros((2, 1))
+    with pytest.raises(InvalidInput, match="^rows: expected strictly increasing"):
+        viterbi_module.viterbi_observed(graph, duration, 2, np.array([1, 0]), np.zeros((2, 2)))
+    with pytest.raises(InvalidInput, match="^rows: expected strictly increasing"):
+        viterbi_module.viterbi_observed(graph, duration, 2, np.array([0, 2]), np.zeros((2, 2)))
+    with pytest.raises(InvalidInput, match=r"^log_emission_rows: expected shape \(1, 2\)"):
+        viterbi_module.viterbi_observed(graph, duration, 2, np.array([0]), np.zeros((2, 2)))
+    result = viterbi_module.viterbi_observed(graph, duration, 2, np.array([0]), np.zeros((1, 2)))
+    assert result.path.tolist() == [0, 1]

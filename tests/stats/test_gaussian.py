@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 from skillseq.errors import NumericalError
 from skillseq.geometry import manifold
 from skillseq.stats import gaussian
-from skillseq.stats.product import gaussian_product
+from skillseq.stats.product import gaussian_product, gaussian_product_reference
 from tests.conftest import poses, random_poses, random_robot_states, random_spd, robot_points
 
 
@@ -151,3 +151,26 @@ def test_product_of_half_turn_apart_factors_converges_without_warning():
         warnings.simplefilter("error")
         mean, cov = gaussian_product(np.stack([a, b]), covariances)
     assert np.all(np.isfinite(cov)) and abs(np.linalg.norm(mean[3:7]) - 1) < 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.integers(1, 4), st.sampled_from([0.05, 0.4, 1.5]))
+def test_compiled_product_equals_the_numpy_reference(seed, n_products, n_factors, spread):
+    """The per-component compiled iteration and the batched numpy one reach the same product, with masks,
+    broad factors far apart (line search active) and single factors (returned exactly)."""
+    rng = np.random.default_rng(seed)
+    center = random_robot_states(rng, 1)[0]
+    means = manifold.exp(center, spread * rng.normal(size=(n_products, n_factors, 7)))
+    covs = np.stack([random_spd(rng, 7, float(rng.choice([0.01, 0.1, 1.0])))
+                     for _ in range(n_products * n_factors)]).reshape(n_products, n_factors, 7, 7)
+    mask = rng.random((n_products, n_factors)) < 0.7
+    mask[np.arange(n_products), rng.integers(0, n_factors, n_products)] = True
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # both warn alike on a hard product; compared below
+        mean, cov = gaussian_product(means, covs, mask)
+        expected_mean, expected_cov = gaussian_product_reference(means, covs, mask)
+    np.testing.assert_allclose(manifold.log(expected_mean, mean), 0.0, atol=1e-7)
+    np.testing.assert_allclose(cov, expected_cov, rtol=1e-6, atol=1e-9)
+    alone = mask.sum(axis=1) == 1
+    np.testing.assert_array_equal(mean[alone], means[alone][mask[alone]])

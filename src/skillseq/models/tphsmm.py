@@ -26,11 +26,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from skillseq.errors import InvalidInput, UnknownFrame
-from skillseq.geometry.frames import IDENTITY_POSE
+from skillseq.geometry.frames import IDENTITY_POSE, tangent_jacobian
 from skillseq.models.durations import duration_log_pmf
 from skillseq.state import GLOBAL_FRAME
 from skillseq.stats import gaussian
@@ -140,11 +141,31 @@ class TPHSMM:
         Returns:
             ``means (K, 8)``, ``covariances (K, 7, 7)``.
         """
-        poses = self.frame_pose_array(frame_poses)
-        mask = self.factor_mask
-        factor_poses = np.where(mask[..., None], poses[np.where(mask, self.factor_frames, 0)], IDENTITY_POSE)
-        means, covariances = gaussian.transform(self.factor_means, self.factor_covariances, factor_poses)
-        return gaussian_product(means, covariances, mask)
+        return self.global_gaussians_of(self.frame_pose_array(frame_poses))
+
+    def global_gaussians_of(self, poses: np.ndarray, components: np.ndarray | None = None
+                            ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`global_gaussians` from the stacked frame poses ``(P, 7)`` (:meth:`frame_pose_array`), for all
+        components or only ``components`` ``(n,)`` (e.g. those with a factor in a frame that moved).
+
+        The factors' precisions are rotated from cached local ones (``A Σ⁻¹ Aᵀ``, A orthogonal) instead of
+        inverting every world covariance again.
+        """
+        rows = slice(None) if components is None else np.asarray(components)
+        mask = self.factor_mask[rows]
+        frames_used = self.factor_frames[rows]
+        factor_poses = np.where(mask[..., None], poses[np.where(mask, frames_used, 0)], IDENTITY_POSE)
+        means, covariances = gaussian.transform(self.factor_means[rows], self.factor_covariances[rows], factor_poses)
+        local_precisions, log_dets = self._factor_precisions
+        jacobian = tangent_jacobian(factor_poses, 8)
+        precisions = jacobian @ local_precisions[rows] @ np.swapaxes(jacobian, -1, -2)
+        return gaussian_product(means, covariances, mask, precisions=precisions, log_dets=log_dets[rows])
+
+    @cached_property
+    def _factor_precisions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Σ⁻¹ ``(K, F, 7, 7)`` and log det Σ ``(K, F)`` of the factors in their frames (padding: identity)."""
+        padded = np.where(self.factor_mask[..., None, None], self.factor_covariances, np.eye(7))
+        return gaussian.precision(padded), gaussian.log_det(padded)
 
     def duration_log_pmf(self, horizon: int) -> np.ndarray:
         """``log p_k(d)`` for d = 1..D_max (docs/theory.md §6.6), shape ``(K, D_max)``."""

@@ -12,19 +12,28 @@ path with every observation seen (decoding a demonstration).
    :meth:`TPHSMM.global_gaussians`).
 2. The emission table of eq. (3) with missing observations: only ``ξ_1`` (the start) and, with a goal,
    ``ξ_T`` are observed (docs/theory.md, "Planning with missing observations").
-3. The HSMM Viterbi recursion over ``T`` steps (:func:`skillseq.planning.viterbi.hsmm_viterbi`).
+3. The HSMM Viterbi recursion over ``T`` steps on the observed rows only
+   (:func:`skillseq.planning.viterbi.viterbi_observed`, a compiled kernel).
+
+What does not depend on the observation is prepared once per model and kept while the model lives: the
+edge lists, the duration tables per horizon, the factors' precisions; the global Gaussians of the last
+frame poses are kept too, and only components with a factor in a frame that moved are recomputed.
+Replanning from inside a segment (``current=(k, e)``: the robot has spent e steps in component k) starts
+s* in k with the remaining duration ``p_k(e + d) / P(d_k > e)`` (docs/realtime.md).
 """
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from skillseq import validation
+from skillseq.errors import InvalidInput
 from skillseq.models.tphsmm import TPHSMM
-from skillseq.planning.viterbi import Segment, hsmm_viterbi
+from skillseq.planning.viterbi import HSMMGraph, Segment, hsmm_graph, hsmm_viterbi, viterbi_observed
 from skillseq.stats import gaussian
 
 
@@ -51,23 +60,90 @@ class ComponentPlan:
         return len(self.path)
 
 
+def observed_log_emission(means: np.ndarray, covariances: np.ndarray, start: np.ndarray, goal: np.ndarray | None,
+                          horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """The observed rows of eq. (3)'s emission table with missing observations: ``rows (R,)`` and
+    ``values (R, K)``: ``log N(ξ_1 | μ̂_k, Σ̂_k)`` at step 0 and, with a goal, ``log N(ξ_T | μ̂_k, Σ̂_k)`` at
+    step T − 1 (one row holding both when T = 1). Every other row is zero."""
+    horizon = validation.horizon(horizon)
+    points = [validation.robot_states(start, "start", ndim=1)]
+    if goal is not None:
+        points.append(validation.robot_states(goal, "goal", ndim=1))
+    values = gaussian.log_density_table(np.array(points), means, covariances)
+    if goal is None:
+        return np.array([0]), values
+    if horizon == 1:
+        return np.array([0]), values.sum(axis=0, keepdims=True)
+    return np.array([0, horizon - 1]), values
+
+
 def observation_log_emission(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
                              goal: np.ndarray | None, horizon: int) -> np.ndarray:
     """Emission table of eq. (3) with missing observations: ``(T, K)``, zero except the first row
     (``log N(ξ_1 | μ̂_k, Σ̂_k)``) and, with a goal, the last row (``log N(ξ_T | μ̂_k, Σ̂_k)``)."""
-    horizon = validation.horizon(horizon)
+    rows, values = observed_log_emission(means, covariances, start, goal, horizon)
     table = np.zeros((horizon, len(means)))
-    start = validation.robot_states(start, "start", ndim=1)
-    table[0] += gaussian.log_density_table(start[None], means, covariances)[0]
-    if goal is not None:
-        goal = validation.robot_states(goal, "goal", ndim=1)
-        table[-1] += gaussian.log_density_table(goal[None], means, covariances)[0]
+    table[rows] += values
     return table
+
+
+@dataclass(eq=False)
+class _Prepared:
+    """What planning with one model reuses between calls (see the module docstring)."""
+
+    graph: HSMMGraph
+    durations: dict[int, np.ndarray] = field(default_factory=dict)
+    poses: np.ndarray | None = None
+    means: np.ndarray | None = None
+    covariances: np.ndarray | None = None
+
+
+_PREPARED: weakref.WeakKeyDictionary[TPHSMM, _Prepared] = weakref.WeakKeyDictionary()
+
+#: duration tables kept per model (one per horizon; replanning shortens the horizon every cycle)
+_MAX_DURATION_TABLES = 64
+
+
+def _prepared(model: TPHSMM) -> _Prepared:
+    prepared = _PREPARED.get(model)
+    if prepared is None:
+        prepared = _Prepared(hsmm_graph(*model.log_parameters()))
+        _PREPARED[model] = prepared
+    return prepared
+
+
+def _duration_table(model: TPHSMM, prepared: _Prepared, horizon: int) -> np.ndarray:
+    table = prepared.durations.get(horizon)
+    if table is None:
+        if len(prepared.durations) >= _MAX_DURATION_TABLES:
+            prepared.durations.clear()
+        table = prepared.durations[horizon] = model.duration_log_pmf(horizon)
+    return table
+
+
+def model_gaussians(model: TPHSMM, frame_poses: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`TPHSMM.global_gaussians` with the last result kept: components none of whose factors' frames
+    moved since the previous call are not recomputed. Returns read-only ``(K, 8)``, ``(K, 7, 7)``."""
+    prepared = _prepared(model)
+    poses = model.frame_pose_array(frame_poses)
+    if prepared.poses is None:
+        means, covariances = model.global_gaussians_of(poses)
+    else:
+        moved = np.flatnonzero(np.any(poses != prepared.poses, axis=1))
+        if moved.size == 0:
+            return prepared.means, prepared.covariances
+        affected = np.flatnonzero(np.any(np.isin(model.factor_frames, moved), axis=1))
+        means, covariances = prepared.means.copy(), prepared.covariances.copy()
+        if affected.size:
+            means[affected], covariances[affected] = model.global_gaussians_of(poses, affected)
+    means.flags.writeable = covariances.flags.writeable = False
+    prepared.poses, prepared.means, prepared.covariances = poses, means, covariances
+    return means, covariances
 
 
 def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start: np.ndarray,
                     goal: np.ndarray | None = None, horizon: int | None = None,
-                    restrict_final: bool = True) -> ComponentPlan:
+                    restrict_final: bool = True, current: tuple[int, int] | None = None) -> ComponentPlan:
     """s* of ``model`` from the robot state ``start`` to ``goal`` with the frames at ``frame_poses``.
 
     Args:
@@ -77,29 +153,84 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
         goal: ``(8,)`` the desired final robot state ξ_T; None observes ξ_1 only.
         horizon: T (default: ``model.mean_length``).
         restrict_final: end s* in a final component (eq. (3) with the exit probabilities ε).
+        current: ``(k, e)``: replan from inside a segment of component k that has lasted e ≥ 0 steps; s*
+            then starts in k with its remaining duration (default: start afresh, s*_1 drawn from π).
     Raises:
         UnknownFrame: a frame of the model is missing from ``frame_poses``.
         InfeasibleHorizon: no path of T steps exists.
+        InvalidInput: a bad ``current``.
     """
     horizon = model.mean_length if horizon is None else horizon
-    means, covariances = model.global_gaussians(frame_poses)
-    log_emission = observation_log_emission(means, covariances, start, goal, horizon)
-    return _viterbi(model, means, covariances, log_emission, restrict_final)
+    means, covariances = model_gaussians(model, frame_poses)
+    rows, values = observed_log_emission(means, covariances, start, goal, horizon)
+    prepared = _prepared(model)
+    graph, durations = prepared.graph, _duration_table(model, prepared, horizon)
+    if current is not None:
+        component = _entry_component(current, model.n_components)
+        graph, durations = _entered(graph, durations, component, current[1])
+        values = np.concatenate([values, values[:, component:component + 1]], axis=1)
+    result = viterbi_observed(graph, durations, horizon, rows, values, restrict_final)
+    path = result.path
+    segments = result.segments
+    if current is not None:     # the entry copy is component k itself
+        path = np.where(path == model.n_components, current[0], path)
+        path.flags.writeable = False
+        segments = [Segment(current[0] if s.component == model.n_components else s.component, s.start, s.stop)
+                    for s in segments]
+    return ComponentPlan(path=path, segments=segments, log_likelihood=result.log_likelihood, means=means[path],
+                         covariances=covariances[path])
+
+
+def _entry_component(current: object, n_components: int) -> int:
+    try:
+        component, elapsed = (int(v) for v in current)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise InvalidInput(f"current: expected (component, elapsed steps), got {current!r}") from None
+    if not 0 <= component < n_components or elapsed < 0:
+        raise InvalidInput(f"current: component must be in 0..{n_components - 1} and elapsed steps >= 0, "
+                           f"got {current!r}")
+    return component
+
+
+def _entered(graph: HSMMGraph, durations: np.ndarray, component: int, elapsed: int) -> tuple[HSMMGraph, np.ndarray]:
+    """The graph and durations with one extra component K, the only initial one: a copy of ``component``
+    (same successors, exit and emission) whose duration is the remaining one after ``elapsed`` steps,
+    ``p(e + d) / Σ_{d' > e} p(d')``; past the support's end it leaves after one more step."""
+    n_components = graph.n_components
+    residual = np.full(durations.shape[1], -np.inf)
+    remaining = durations[component, elapsed:]
+    finite = np.isfinite(remaining)
+    if finite.any():
+        peak = remaining[finite].max()
+        residual[:remaining.size] = remaining - (peak + np.log(np.exp(remaining[finite] - peak).sum()))
+    else:
+        residual[0] = 0.0
+    out = np.flatnonzero(graph.source == component)
+    source = np.concatenate([graph.source, np.full(out.size, n_components)])
+    target = np.concatenate([graph.target, graph.target[out]])
+    weight = np.concatenate([graph.in_weight, graph.in_weight[out]])
+    order = np.lexsort((source, target))
+    source, target, weight = source[order], target[order], weight[order]
+    log_init = np.full(n_components + 1, -np.inf)
+    log_init[-1] = 0.0
+    log_trans = np.vstack([graph.log_trans, graph.log_trans[component]])
+    log_trans = np.hstack([log_trans, np.full((n_components + 1, 1), -np.inf)])
+    entered = HSMMGraph(log_init=log_init, log_trans=log_trans, log_exit=np.append(graph.log_exit,
+                                                                                    graph.log_exit[component]),
+                        source=source, target=target,
+                        in_start=np.searchsorted(target, np.arange(n_components + 2)).astype(np.int64),
+                        in_weight=weight)
+    return entered, np.vstack([durations, residual])
 
 
 def decode_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], observations: np.ndarray) -> ComponentPlan:
     """s* of a fully observed robot trajectory ``observations`` ``(T, 8)`` (eq. (3) with every observation,
     not restricted to end in a final component)."""
     observations = validation.robot_states(observations, "observations", ndim=2)
-    means, covariances = model.global_gaussians(frame_poses)
+    means, covariances = model_gaussians(model, frame_poses)
     log_emission = gaussian.log_density_table(observations, means, covariances)
-    return _viterbi(model, means, covariances, log_emission, restrict_final=False)
-
-
-def _viterbi(model: TPHSMM, means: np.ndarray, covariances: np.ndarray, log_emission: np.ndarray,
-             restrict_final: bool) -> ComponentPlan:
     log_init, log_trans, log_exit = model.log_parameters()
     result = hsmm_viterbi(log_emission, log_init, log_trans, log_exit, model.duration_log_pmf(len(log_emission)),
-                          restrict_final=restrict_final)
+                          restrict_final=False)
     return ComponentPlan(path=result.path, segments=result.segments, log_likelihood=result.log_likelihood,
                          means=means[result.path], covariances=covariances[result.path])

@@ -109,7 +109,8 @@ def _infeasible_message(delta_end: np.ndarray, log_exit: np.ndarray, n_steps: in
 
 def _decode(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.ndarray, log_exit: np.ndarray,
             log_duration: np.ndarray, restrict_final: bool, edge_list: bool) -> ViterbiResult:
-    """The recursion of :func:`hsmm_viterbi` on validated arrays (diagonal of log_trans already −inf).
+    """The recursion of :func:`hsmm_viterbi` in plain numpy on validated arrays (diagonal of log_trans
+    already −inf): the reference the compiled kernel (:mod:`skillseq.planning.viterbi_kernel`) must equal.
 
     The forward pass keeps only the maxima δ and ψ (a max reduction is several times cheaper than an
     argmax along the same axis); the maximizing duration and predecessor are recomputed for the few
@@ -183,6 +184,113 @@ def _decode(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.ndarra
     return ViterbiResult(path=path, segments=segments, log_likelihood=score)
 
 
+@dataclass(frozen=True, eq=False)
+class HSMMGraph:
+    """The validated graph of an HSMM, prepared once for many decodings (e.g. every replanning cycle).
+
+    Attributes:
+        log_init, log_exit: ``(K,)`` log π and log ε; log_trans: ``(K, K)`` log a with a −inf diagonal.
+        source, target: ``(E,)`` the edges ``a_ij > 0`` (i ≠ j), sorted by target then source.
+        in_start: ``(K+1,)`` edges ``in_start[j]..in_start[j+1]−1`` enter j; in_weight: ``(E,)`` their log a.
+    """
+
+    log_init: np.ndarray
+    log_trans: np.ndarray
+    log_exit: np.ndarray
+    source: np.ndarray
+    target: np.ndarray
+    in_start: np.ndarray
+    in_weight: np.ndarray
+
+    @property
+    def n_components(self) -> int:
+        """K."""
+        return self.log_init.size
+
+
+def hsmm_graph(log_init: np.ndarray, log_trans: np.ndarray, log_exit: np.ndarray) -> HSMMGraph:
+    """Check ``log π (K,)``, ``log a (K, K)``, ``log ε (K,)`` and list the edges (see :class:`HSMMGraph`).
+
+    Raises:
+        InvalidInput: a wrong shape, a NaN or +inf, or an entry > 0 (probabilities passed for their logs).
+    """
+    init = validation.log_table(log_init, "log_init", (None,), "K components", True)
+    n_components = init.size
+    trans = validation.log_table(log_trans, "log_trans", (n_components, n_components), f"K={n_components} from log_init", True)
+    exit_ = validation.log_table(log_exit, "log_exit", (n_components,), f"K={n_components} from log_init", True)
+    np.fill_diagonal(trans, -np.inf)                  # our own copy; self-transitions are not edges here
+    target, source = np.nonzero(np.isfinite(trans.T))  # row-major over (target, source)
+    in_start = np.searchsorted(target, np.arange(n_components + 1)).astype(np.int64)
+    return HSMMGraph(log_init=init, log_trans=trans, log_exit=exit_, source=source.astype(np.int64),
+                     target=target.astype(np.int64), in_start=in_start, in_weight=trans[source, target])
+
+
+def viterbi_observed(graph: HSMMGraph, log_duration: np.ndarray, n_steps: int, rows: np.ndarray,
+                     log_emission_rows: np.ndarray, restrict_final: bool = True) -> ViterbiResult:
+    """:func:`hsmm_viterbi` with the emission table given by its observed rows only (the compiled kernel).
+
+    Rows of the ``(T, K)`` table that are not listed are zero (unobserved: ``b_j(ξ_t) = 1``), so planning
+    with ξ_1 and ξ_T passes ``rows = [0, T − 1]`` and never builds the table. Same result as
+    :func:`hsmm_viterbi` on the dense table, to the last bit (same operations, same tie-breaking).
+
+    Args:
+        graph: :func:`hsmm_graph` of the model.
+        log_duration: ``(K, D)`` log p_j(d), d = 1..D.
+        n_steps: T ≥ 1.
+        rows: ``(R,)`` strictly increasing steps in 0..T−1; log_emission_rows: ``(R, K)`` log b_j(ξ_t) there.
+        restrict_final: as in :func:`hsmm_viterbi`.
+    Raises:
+        InvalidInput: wrong shapes or entries; InfeasibleHorizon: no path of T steps (the message says why).
+    """
+    from skillseq.planning import viterbi_kernel as kernel
+
+    n_components = graph.n_components
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+        raise InvalidInput(f"n_steps: expected an integer number of time steps >= 1, got {n_steps!r}")
+    n_steps = int(n_steps)
+    duration = validation.log_table(log_duration, "log_duration", (n_components, None),
+                          f"K={n_components} components by D >= 1 durations", True)
+    rows = np.asarray(rows)
+    if rows.ndim != 1 or (rows.size and (not np.issubdtype(rows.dtype, np.integer) or rows[0] < 0
+                                         or rows[-1] >= n_steps or np.any(np.diff(rows) <= 0))):
+        raise InvalidInput(f"rows: expected strictly increasing integer steps in 0..{n_steps - 1}, got {rows!r}")
+    values = validation.log_table(log_emission_rows, "log_emission_rows", (rows.size, n_components),
+                        f"one row of K={n_components} per observed step", False) if rows.size else \
+        np.zeros((0, n_components))
+    impossible = np.isneginf(values)
+    finite = np.where(impossible, 0.0, values)
+    with np.errstate(over="ignore"):                  # reported just below, naming the input
+        totals = np.sum(finite, axis=0)
+    if not np.isfinite(totals).all():
+        component = int(np.flatnonzero(~np.isfinite(totals))[0])
+        raise InvalidInput(f"log_emission: the sum over time of component {component} overflows; "
+                           "entries must be log-likelihoods of moderate size")
+    lo, hi = kernel.supports(duration)
+    restrict = bool(restrict_final)
+    first, last = kernel.end_windows(graph.log_init, graph.source, graph.target, graph.log_exit, lo, hi, n_steps,
+                                     restrict)
+    delta, start_score, _, blocked, below = kernel.forward(
+        rows.astype(np.int64), finite, impossible.astype(np.int64), graph.log_init, graph.in_start, graph.source,
+        graph.in_weight, duration, lo, hi, first, last, n_steps)
+    final_scores = delta[:, n_steps] + graph.log_exit if restrict else delta[:, n_steps]
+    last_component = int(final_scores.argmax())                 # lowest index on ties
+    score = float(final_scores[last_component])
+    if score == -np.inf:
+        if restrict:   # which components can end at T at all, whether final or not, for the message
+            first, last = kernel.end_windows(graph.log_init, graph.source, graph.target, graph.log_exit, lo, hi,
+                                             n_steps, False)
+            delta = kernel.forward(rows.astype(np.int64), finite, impossible.astype(np.int64), graph.log_init,
+                                   graph.in_start, graph.source, graph.in_weight, duration, lo, hi, first, last,
+                                   n_steps)[0]
+        raise InfeasibleHorizon(_infeasible_message(delta[:, n_steps], graph.log_exit, n_steps, duration.shape[1],
+                                                    bool(impossible.any())))
+    path, segments = kernel.backtrack(delta, start_score, blocked, below, graph.in_start, graph.source,
+                                      graph.in_weight, duration, lo, hi, last_component, n_steps)
+    path.flags.writeable = False
+    return ViterbiResult(path=path, segments=[Segment(int(c), int(a), int(b)) for c, a, b in segments],
+                         log_likelihood=score)
+
+
 def hsmm_viterbi(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.ndarray, log_exit: np.ndarray,
                  log_duration: np.ndarray, restrict_final: bool = True) -> ViterbiResult:
     """Most probable state sequence of an HSMM given an emission table: modified Viterbi, eq. (3).
@@ -196,8 +304,9 @@ def hsmm_viterbi(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.n
     through the recorded argmax durations and predecessors. Ties go to the lowest index: the lowest
     component at the end and as predecessor, the shortest duration.
 
-    For planning with only the first and last observation, ``log_emission`` is zero except rows 0 and
-    T − 1 (the paper's b̃). Cost O(T·(edges + D·K)) time, O(T·K) memory.
+    Runs the compiled kernel (:func:`viterbi_observed` with every row observed); :func:`decode_reference`
+    is the same recursion in plain numpy. For planning with only the first and last observation, call
+    :func:`viterbi_observed` with those two rows. Cost O(T·(edges + Σ_j |support_j|)) time, O(T·K) memory.
 
     Args:
         log_emission: (T, K) log b_j(ξ_t); −inf allowed (component impossible at that step).
@@ -214,13 +323,23 @@ def hsmm_viterbi(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.n
     """
     emission = validation.log_table(log_emission, "log_emission", (None, None), "T time steps by K components", False)
     n_components = emission.shape[1]
-    init = validation.log_table(log_init, "log_init", (n_components,), f"K={n_components} from log_emission", True)
-    trans = validation.log_table(log_trans, "log_trans", (n_components, n_components),
-                       f"K={n_components} from log_emission", True)
-    exit_ = validation.log_table(log_exit, "log_exit", (n_components,), f"K={n_components} from log_emission", True)
+    validation.log_table(log_init, "log_init", (n_components,), f"K={n_components} from log_emission", True)
+    graph = hsmm_graph(log_init, log_trans, log_exit)
+    return viterbi_observed(graph, log_duration, emission.shape[0], np.arange(emission.shape[0]), emission,
+                            restrict_final)
+
+
+def decode_reference(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.ndarray, log_exit: np.ndarray,
+                     log_duration: np.ndarray, restrict_final: bool = True) -> ViterbiResult:
+    """:func:`hsmm_viterbi` in plain numpy, over every cell of the (T, K) table: the reference the compiled
+    kernel is tested against (same arguments, same result)."""
+    emission = validation.log_table(log_emission, "log_emission", (None, None), "T time steps by K components", False)
+    n_components = emission.shape[1]
+    validation.log_table(log_init, "log_init", (n_components,), f"K={n_components} from log_emission", True)
+    graph = hsmm_graph(log_init, log_trans, log_exit)
     duration = validation.log_table(log_duration, "log_duration", (n_components, None),
                           f"K={n_components} components by D >= 1 durations", True)
-    np.fill_diagonal(trans, -np.inf)                  # our own copy; self-transitions are not edges here
-    n_edges = int(np.isfinite(trans).sum())
+    n_edges = graph.source.size
     edge_list = n_edges <= max(EDGE_LIST_MIN_EDGES, n_components * n_components // 3)
-    return _decode(emission, init, trans, exit_, duration, bool(restrict_final), edge_list)
+    return _decode(emission, graph.log_init, graph.log_trans, graph.log_exit, duration, bool(restrict_final),
+                   edge_list)

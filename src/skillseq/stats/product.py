@@ -25,8 +25,42 @@ from skillseq.stats.gaussian import log_det, precision
 
 
 def gaussian_product(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray | None = None,
-                     max_iterations: int = 100, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
-    """Products of P factors for K Gaussians at once (eq. (1)).
+                     max_iterations: int = 100, tol: float = 1e-10, precisions: np.ndarray | None = None,
+                     log_dets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Products of P factors for K Gaussians at once (eq. (1)), by the compiled kernel
+    (:mod:`skillseq.stats.product_kernel`): the iteration of :func:`gaussian_product_reference`, run per
+    component (same arguments and results up to round-off).
+
+    ``precisions`` ``(K, P, d, d)`` (the factors' Σ⁻¹) and ``log_dets`` ``(K, P)`` (log det Σ) may be passed
+    when known, e.g. rotated from a model's cached local ones (a rigid frame change keeps log det Σ).
+    """
+    from skillseq.stats import product_kernel
+
+    means = np.asarray(means, dtype=float)
+    covariances = np.asarray(covariances, dtype=float)
+    single = means.ndim == 2
+    if single:
+        means, covariances = means[None], covariances[None]
+        precisions = None if precisions is None else np.asarray(precisions)[None]
+        log_dets = None if log_dets is None else np.asarray(log_dets)[None]
+    mask = np.ones(means.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    if precisions is None or log_dets is None:
+        padded = np.where(mask[..., None, None], covariances, np.eye(covariances.shape[-1]))
+        precisions, log_dets = precision(padded), log_det(padded)
+    certainty = np.where(mask, log_dets, np.inf)
+    mean, covariance, unconverged = product_kernel.products(
+        np.ascontiguousarray(means), np.ascontiguousarray(covariances), np.ascontiguousarray(precisions),
+        np.ascontiguousarray(certainty), np.ascontiguousarray(mask), int(max_iterations), float(tol))
+    if unconverged.any():
+        warnings.warn(f"Gaussian product did not converge in {max_iterations} iterations for "
+                      f"{int(unconverged.sum())} of {len(mean)} components", RuntimeWarning, stacklevel=2)
+    return (mean[0], covariance[0]) if single else (mean, covariance)
+
+
+def gaussian_product_reference(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray | None = None,
+                               max_iterations: int = 100, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """Products of P factors for K Gaussians at once (eq. (1)), in plain numpy (the reference of
+    :func:`gaussian_product`).
 
     Args:
         means: ``(K, P, n)`` world-frame factor means (or ``(P, n)`` for a single product).

@@ -21,7 +21,7 @@ from skillseq.planning.lqt.options import AUGMENTED_DIM, DIM, STATE_DIM
 from skillseq.planning.lqt.problem import S3, Problem, tracking_terms
 
 
-def local_problem(problem: Problem, nominal: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def local_problem(problem: Problem, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The LQ problem of one pass in augmented form, batched over time.
 
     With ``z̄ = [z; 1]`` (15-vector) the affine dynamics and the tracking cost become homogeneous:
@@ -35,8 +35,7 @@ def local_problem(problem: Problem, nominal: np.ndarray) -> tuple[list[np.ndarra
     to means) come from one batched :func:`manifold.log` and one :func:`manifold.rotation_exp` call.
 
     Returns:
-        per step ``t``: ``C_t = [Ā_t | B̄_t]`` ``(15, 22)``, ``T − 1`` of them, and ``Q̄_t`` ``(15, 15)``,
-        ``T`` of them.
+        ``C_t = [Ā_t | B̄_t]`` ``(T − 1, 15, 22)`` and ``Q̄_t`` ``(T, 15, 15)``.
     """
     h, b1 = problem.dt, problem.b1
     n_steps = nominal.shape[0]
@@ -64,11 +63,26 @@ def local_problem(problem: Problem, nominal: np.ndarray) -> tuple[list[np.ndarra
     augmented[:, :m, m] = -weighted_targets
     augmented[:, m, :m] = -weighted_targets
     augmented[:, m, m] = np.sum(targets * weighted_targets, axis=1)
-    # Lists of per-step 2-D arrays: indexing a list is cheaper than a 3-D array in the sequential loop.
-    return list(stacked), list(augmented)
+    return stacked, augmented
 
 
-def backward(stacked: list[np.ndarray], augmented: list[np.ndarray], control_weight: float) -> np.ndarray:
+def backward(stacked: np.ndarray, augmented: np.ndarray, control_weight: float) -> np.ndarray:
+    """:func:`backward_reference` by the compiled kernel (:func:`skillseq.planning.lqt.kernel.backward`):
+    same arguments and result up to round-off.
+
+    Raises:
+        NumericalError: a control Hessian ``R + B̄ᵀ P̄ B̄`` is not positive definite.
+    """
+    from skillseq.planning.lqt import kernel
+
+    gains, failed = kernel.backward(np.ascontiguousarray(stacked), np.ascontiguousarray(augmented),
+                                    float(control_weight))
+    if failed:
+        raise NumericalError(f"Riccati step {failed - 1}: control Hessian R + BᵀPB is not positive definite")
+    return gains
+
+
+def backward_reference(stacked: np.ndarray, augmented: np.ndarray, control_weight: float) -> np.ndarray:
     """Backward Riccati recursion on the augmented state; returns ``K̄_t = [K_t, −k_t]`` ``(T−1, 7, 15)``.
 
     ``P̄_T = Q̄_T``; for ``t = T−1 … 1`` with ``S = [Ā_t B̄_t]ᵀ P̄_{t+1} [Ā_t B̄_t]``:
@@ -79,6 +93,7 @@ def backward(stacked: list[np.ndarray], augmented: list[np.ndarray], control_wei
     Raises:
         NumericalError: a control Hessian ``R + B̄ᵀ P̄ B̄`` is not positive definite.
     """
+    stacked, augmented = list(stacked), list(augmented)   # indexing a list is cheaper in the sequential loop
     n_controls = len(stacked)
     gains: list[np.ndarray] = [None] * n_controls  # type: ignore[list-item]
     control_hessian = control_weight * np.eye(DIM)

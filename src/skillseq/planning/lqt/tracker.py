@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skillseq import validation
+from skillseq.errors import InvalidInput
 from skillseq.planning.lqt import riccati
 from skillseq.planning.lqt.options import COST_RTOL, DEFAULT_DT, DIM, STATE_DIM, STEP_SIZES, TrackingOptions
 from skillseq.planning.lqt.problem import Problem, cost, tracking_problem
@@ -53,7 +55,7 @@ class LQTResult:
 
 def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
           start_velocity: np.ndarray | None = None, dt: float = DEFAULT_DT,
-          options: TrackingOptions = TrackingOptions()) -> LQTResult:
+          options: TrackingOptions = TrackingOptions(), warm_start: np.ndarray | None = None) -> LQTResult:
     """Riemannian LQT by Riccati recursions iterated along a nominal trajectory (docs/theory.md).
 
     Pass ``i`` linearizes the manifold dynamics about the nominal ``x̄`` (pass 1: ``x̄_t = x_1``, the
@@ -75,6 +77,8 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
         start_velocity: ``(7,)`` ``v_1`` in ``T_{x_1}`` (default zero, as in the paper).
         dt: sampling period Δt in seconds (default 0.02, 50 Hz).
         options: the weights, the input matrix B and the iteration's limits (:class:`TrackingOptions`).
+        warm_start: ``(T, 8)`` the nominal of pass 1 instead of ``x̄_t = x_1``, e.g. the rest of the
+            reference being replaced when replanning (a nominal near the solution saves passes).
     Returns:
         :class:`LQTResult` of the last accepted pass (at convergence, the fixed point).
     Raises:
@@ -85,7 +89,13 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
     problem = tracking_problem(means, covariances, start, start_velocity, dt, options)
     if problem.n_steps == 1:
         return _trivial_result(problem)
-    nominal = np.broadcast_to(problem.start, (problem.n_steps, 8)).copy()
+    if warm_start is None:
+        nominal = np.broadcast_to(problem.start, (problem.n_steps, 8)).copy()
+    else:
+        nominal = validation.robot_states(warm_start, "warm_start", ndim=2)
+        if nominal.shape[0] != problem.n_steps:
+            raise InvalidInput(f"warm_start: expected {problem.n_steps} robot states (one per row of means), "
+                               f"got shape {nominal.shape}")
     best: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
     best_cost = lowest_cost = math.inf
     history: list[float] = []
