@@ -22,7 +22,7 @@ from skillseq.demonstration import load_demonstrations  # noqa: E402
 from skillseq.errors import InvalidInput  # noqa: E402
 from skillseq.execution import Reference  # noqa: E402
 from skillseq.geometry import frames, manifold, quaternion  # noqa: E402
-from skillseq.robots.franky import FrankyEnvironment, TrackingOptions  # noqa: E402
+from skillseq.robots.franky import FrankyEnvironment, ControllerOptions  # noqa: E402
 from skillseq.robots.recording import record_demonstration  # noqa: E402
 from skillseq.skill import Skill  # noqa: E402
 from tests.robots.franky_sim_server import running_server, smoothstep  # noqa: E402
@@ -132,7 +132,7 @@ def test_learned_skill_reproduced_on_the_robot_ends_where_demonstrated(cell, rec
     targets.pose = target_pose(0.52, 0.04, 0.1)      # a new situation, inside the demonstrated range
     state = env.observe()
     reproduction = skill.reproduce(state)
-    reference = Reference(poses=reproduction.poses, velocities=reproduction.velocities, dt=skill.dt,
+    reference = Reference(states=reproduction.states, velocities=reproduction.velocities, dt=skill.dt,
                           skill="reach", position=0)
     result = env.track(reference)
     reached = env.observe().robot
@@ -141,11 +141,11 @@ def test_learned_skill_reproduced_on_the_robot_ends_where_demonstrated(cell, rec
     assert np.linalg.norm(reached[:3] - expected[:3]) < POSITION_TOLERANCE
     assert manifold.orientation_angle(reached[:7], expected) < ORIENTATION_TOLERANCE
     # tracking: the motion generator lags the reference by tens of ms mid-motion and reaches its end exactly
-    assert result.poses.shape == reference.poses.shape
+    assert result.states.shape == reference.states.shape
     assert result.info["max_error"] < 0.02
     assert result.info["final_error"] < 0.001
     np.testing.assert_allclose(result.info["errors"],
-                               np.linalg.norm(result.poses[:, :3] - reference.poses[:, :3], axis=1))
+                               np.linalg.norm(result.states[:, :3] - reference.states[:, :3], axis=1))
 
 
 def test_impedance_tracking_follows_a_reference_with_rotation(cell):
@@ -158,9 +158,9 @@ def test_impedance_tracking_follows_a_reference_with_rotation(cell):
     u = np.array([smoothstep(k / (n - 1)) for k in range(n)])
     poses = manifold.exp(home, u[:, None] * manifold.log(home, goal))
     impedance = FrankyEnvironment(env.robot, env.gripper, targets,
-                                  tracking=TrackingOptions(controller="impedance", translational_stiffness=2000.0,
+                                  controller=ControllerOptions(mode="impedance", translational_stiffness=2000.0,
                                                            rotational_stiffness=100.0, settle=0.5))
-    result = impedance.track(Reference(poses=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="line", position=0))
+    result = impedance.track(Reference(states=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="line", position=0))
     # compliant: centimetre-level lag mid-motion, friction/stiffness at rest (≈ 1 Nm over the arm → mm)
     assert result.info["max_error"] < 0.02
     assert result.info["final_error"] < 0.003
@@ -175,10 +175,10 @@ def test_gripper_follows_the_reference_opening_and_refuses_impossible_widths(cel
     n = 51
     poses = np.repeat(start[None], n, axis=0)
     poses[:, 7] = np.linspace(start[7], 0.02, n)
-    result = env.track(Reference(poses=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="close", position=0))
+    result = env.track(Reference(states=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="close", position=0))
     assert abs(env.gripper_width() - 0.02) < 0.003
     assert result.info["gripper"], "no gripper command was sent"
     poses[:, 7] = 0.2
     with pytest.raises(InvalidInput, match=r"gripper opening 0\.2000 m outside"):
-        env.track(Reference(poses=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="bad", position=0))
+        env.track(Reference(states=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="bad", position=0))
     env.move_to(home)

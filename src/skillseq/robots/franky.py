@@ -27,11 +27,11 @@ must return the same names every time.
 
 **Tracking.** :meth:`FrankyEnvironment.track` follows a reference ``(T, 8)`` sampled every ``dt``:
 
-* ``controller="waypoints"`` (default): one ``CartesianWaypointMotion`` through all samples, each
+* ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through all samples, each
   waypoint with the reference's velocity and a minimum time of ``dt`` — the robot's own motion generator
   and joint impedance controller, which never goes faster than the reference and slows down where the
   dynamics limits (scaled by ``dynamics_factor``) demand;
-* ``controller="impedance"``: franky's client-side ``CartesianImpedanceTrackingMotion`` (torque control
+* ``mode="impedance"``: franky's client-side ``CartesianImpedanceTrackingMotion`` (torque control
   at 1 kHz) whose target is the reference interpolated on R³ × S³ at the robot's clock, with the
   reference twist as damping target — compliant, for contact-rich skills; expect a steady-state error of
   (joint friction)/(stiffness), millimetres at 1000 N/m.
@@ -133,11 +133,11 @@ def reference_velocities(poses: np.ndarray, dt: float) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------- options
 
 @dataclass(frozen=True)
-class TrackingOptions:
+class ControllerOptions:
     """How :meth:`FrankyEnvironment.track` follows a reference.
 
     Attributes:
-        controller: ``"waypoints"`` (robot's motion generator) or ``"impedance"`` (client-side Cartesian
+        mode: ``"waypoints"`` (robot's motion generator) or ``"impedance"`` (client-side Cartesian
             impedance); see the module docstring.
         dynamics_factor: fraction (0, 1] of the robot's velocity/acceleration/jerk limits for the waypoint
             motion. Keep it at 1: the reference itself sets the pace (and is checked against ``max_speed``);
@@ -157,7 +157,7 @@ class TrackingOptions:
             abandoned (the robot is stopped and a MotionError raised).
     """
 
-    controller: str = "waypoints"
+    mode: str = "waypoints"
     dynamics_factor: float = 1.0
     max_speed: float = 0.5
     max_angular_speed: float = 1.5
@@ -170,21 +170,21 @@ class TrackingOptions:
     timeout: float = 30.0
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise InvalidInput(f"TrackingOptions.controller: must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.mode not in CONTROLLERS:
+            raise InvalidInput(f"ControllerOptions.mode: must be one of {CONTROLLERS}, got {self.mode!r}")
         for name in ("dynamics_factor", "move_dynamics_factor"):
             if not 0 < getattr(self, name) <= 1:
-                raise InvalidInput(f"TrackingOptions.{name}: must be in (0, 1], got {getattr(self, name)!r}")
+                raise InvalidInput(f"ControllerOptions.{name}: must be in (0, 1], got {getattr(self, name)!r}")
         for name in ("translational_stiffness", "rotational_stiffness", "max_start_jump", "timeout", "max_speed",
                      "max_angular_speed"):
             if not getattr(self, name) > 0:
-                raise InvalidInput(f"TrackingOptions.{name}: must be positive, got {getattr(self, name)!r}")
+                raise InvalidInput(f"ControllerOptions.{name}: must be positive, got {getattr(self, name)!r}")
         if not self.settle >= 0:
-            raise InvalidInput(f"TrackingOptions.settle: must be a non-negative number of seconds, got {self.settle!r}")
+            raise InvalidInput(f"ControllerOptions.settle: must be a non-negative number of seconds, got {self.settle!r}")
         if self.workspace is not None:
             box = np.asarray(self.workspace, dtype=float)
             if box.shape != (2, 3) or not np.all(box[0] < box[1]):
-                raise InvalidInput(f"TrackingOptions.workspace: expected ((x_min, y_min, z_min), (x_max, y_max, "
+                raise InvalidInput(f"ControllerOptions.workspace: expected ((x_min, y_min, z_min), (x_max, y_max, "
                                    f"z_max)) with min < max, got {self.workspace!r}")
 
 
@@ -248,18 +248,18 @@ class FrankyEnvironment:
         gripper: a connected ``franky.Gripper``, or None for an arm without one (the state's 8th element is
             then ``no_gripper_width``).
         pose_source: callable returning the world poses of the objects (module docstring); None: no objects.
-        tracking, gripper_options: :class:`TrackingOptions`, :class:`GripperOptions`.
+        controller, gripper_options: :class:`ControllerOptions`, :class:`GripperOptions`.
         base_pose: world pose ``(7,)`` of the robot base frame O (default identity).
         no_gripper_width: the opening reported without a gripper (metres).
     """
 
     def __init__(self, robot: Any, gripper: Any = None, pose_source: PoseSource | None = None, *,
-                 tracking: TrackingOptions = TrackingOptions(), gripper_options: GripperOptions = GripperOptions(),
+                 controller: ControllerOptions = ControllerOptions(), gripper_options: GripperOptions = GripperOptions(),
                  base_pose: np.ndarray | None = None, no_gripper_width: float = 0.0) -> None:
         self.robot = robot
         self.gripper = gripper
         self.pose_source = pose_source
-        self.tracking = tracking
+        self.controller = controller
         self.gripper_options = gripper_options
         self.base_pose = (frames.IDENTITY_POSE.copy() if base_pose is None
                           else validation.object_poses(base_pose, "base_pose", ndim=1))
@@ -268,7 +268,7 @@ class FrankyEnvironment:
 
     @classmethod
     def connect(cls, hostname: str, pose_source: PoseSource | None = None, *, gripper: bool = True,
-                realtime: bool = True, tracking: TrackingOptions = TrackingOptions(),
+                realtime: bool = True, controller: ControllerOptions = ControllerOptions(),
                 gripper_options: GripperOptions = GripperOptions(), base_pose: np.ndarray | None = None,
                 collision_thresholds: tuple[float, float] | None = None) -> FrankyEnvironment:
         """Connect to the robot's FCI at ``hostname`` (and its gripper).
@@ -291,7 +291,7 @@ class FrankyEnvironment:
         if gripper:
             with _robot_errors(f"connecting to the gripper at {hostname}", GripperError):
                 hand = franky.Gripper(hostname)
-        return cls(robot, hand, pose_source, tracking=tracking, gripper_options=gripper_options, base_pose=base_pose)
+        return cls(robot, hand, pose_source, controller=controller, gripper_options=gripper_options, base_pose=base_pose)
 
     # -- observation ------------------------------------------------------------------------------------------
 
@@ -351,7 +351,7 @@ class FrankyEnvironment:
         """
         poses, velocities, dt = self._checked_reference(reference)
         self._gripper_target = None
-        if self.tracking.controller == "waypoints":
+        if self.controller.mode == "waypoints":
             measured, duration, events = self._track_waypoints(poses, velocities, dt)
         else:
             measured, duration, events = self._track_impedance(poses, velocities, dt)
@@ -360,8 +360,8 @@ class FrankyEnvironment:
         info = {"errors": errors, "orientation_errors": manifold.orientation_angle(measured[:, :7], poses[:, :7]),
                 "max_error": float(errors.max()), "final_robot": final,
                 "final_error": float(np.linalg.norm(final[:3] - poses[-1, :3])), "duration": duration,
-                "controller": self.tracking.controller, "gripper": events, "dt": dt}
-        return TrackResult(poses=measured, info=info)
+                "controller": self.controller.mode, "gripper": events, "dt": dt}
+        return TrackResult(states=measured, info=info)
 
     def move_to(self, target: np.ndarray) -> np.ndarray:
         """Move the TCP to a world pose ``(7,)`` (or robot state ``(8,)``, also setting the gripper) with one
@@ -376,7 +376,7 @@ class FrankyEnvironment:
         local, _ = self._base_frame_poses(checked[None, :7])
         with _robot_errors("move_to"):
             self.robot.move(franky.CartesianMotion(affine_from_pose(local[0]),
-                                                   relative_dynamics_factor=self.tracking.move_dynamics_factor))
+                                                   relative_dynamics_factor=self.controller.move_dynamics_factor))
         if checked.shape == (8,) and self.gripper is not None:
             self._check_openings(checked[None, 7:8])
             future = self._gripper_command(float(checked[7]))
@@ -384,25 +384,25 @@ class FrankyEnvironment:
         return self.robot_state()
 
     def _checked_reference(self, reference: Reference) -> tuple[np.ndarray, np.ndarray, float]:
-        poses = validation.robot_states(reference.poses, "reference.poses", ndim=2)
+        poses = validation.robot_states(reference.states, "reference.states", ndim=2)
         dt = float(reference.dt)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInput(f"reference.dt: must be a positive number of seconds, got {reference.dt!r}")
         velocities = reference_velocities(poses, dt)
         speed = np.linalg.norm(velocities[:, :3], axis=1)
         angular_speed = 2.0 * np.linalg.norm(velocities[:, 3:6], axis=1)
-        for name, values, limit, unit in (("max_speed", speed, self.tracking.max_speed, "m/s"),
-                                          ("max_angular_speed", angular_speed, self.tracking.max_angular_speed,
+        for name, values, limit, unit in (("max_speed", speed, self.controller.max_speed, "m/s"),
+                                          ("max_angular_speed", angular_speed, self.controller.max_angular_speed,
                                            "rad/s")):
             if values.max() > limit:
                 index = int(np.argmax(values))
-                raise InvalidInput(f"reference.poses[{index}]: moves at {values[index]:.3f} {unit}, faster than "
-                                   f"TrackingOptions.{name} = {limit:g} {unit}")
+                raise InvalidInput(f"reference.states[{index}]: moves at {values[index]:.3f} {unit}, faster than "
+                                   f"ControllerOptions.{name} = {limit:g} {unit}")
         jump = float(np.linalg.norm(poses[0, :3] - self.tcp_pose()[:3]))
-        if jump > self.tracking.max_start_jump:
-            raise InvalidInput(f"reference.poses[0]: starts {jump * 100:.1f} cm from the TCP (limit "
-                               f"{self.tracking.max_start_jump * 100:.1f} cm, TrackingOptions.max_start_jump)")
-        self._check_workspace(poses[:, :3], "reference.poses")
+        if jump > self.controller.max_start_jump:
+            raise InvalidInput(f"reference.states[0]: starts {jump * 100:.1f} cm from the TCP (limit "
+                               f"{self.controller.max_start_jump * 100:.1f} cm, ControllerOptions.max_start_jump)")
+        self._check_workspace(poses[:, :3], "reference.states")
         if self.gripper is not None:
             self._check_openings(poses[:, 7])
         return poses, velocities, dt
@@ -425,14 +425,14 @@ class FrankyEnvironment:
         return local, quaternion.to_matrix(to_base[3:7])
 
     def _check_workspace(self, positions: np.ndarray, where: str) -> None:
-        if self.tracking.workspace is None:
+        if self.controller.workspace is None:
             return
-        low, high = np.asarray(self.tracking.workspace, dtype=float)
+        low, high = np.asarray(self.controller.workspace, dtype=float)
         outside = np.flatnonzero(np.any((positions < low) | (positions > high), axis=1))
         if len(outside):
             index = int(outside[0])
             raise InvalidInput(f"{where}[{index}]: position {np.round(positions[index], 4).tolist()} m lies outside "
-                               f"the workspace {self.tracking.workspace} (TrackingOptions.workspace); "
+                               f"the workspace {self.controller.workspace} (ControllerOptions.workspace); "
                                f"{len(outside)} sample(s) outside")
 
     def _check_openings(self, openings: np.ndarray) -> None:
@@ -441,14 +441,14 @@ class FrankyEnvironment:
         bad = np.flatnonzero((openings < 0) | (openings > max_width + 1e-9))
         if len(bad):
             index = int(bad[0])
-            raise InvalidInput(f"reference.poses[{index}, 7]: gripper opening {openings[index]:.4f} m outside "
+            raise InvalidInput(f"reference.states[{index}, 7]: gripper opening {openings[index]:.4f} m outside "
                                f"[0, {max_width:.4f}] (the gripper's max_width)")
 
     def _wait_until(self, due: float, deadline: float) -> None:
         while (remaining := due - self.clock()) > 0:
             if time.perf_counter() > deadline:
                 self._abort()
-                raise MotionError(f"track: the robot clock stopped advancing (waited {self.tracking.timeout:g} s "
+                raise MotionError(f"track: the robot clock stopped advancing (waited {self.controller.timeout:g} s "
                                   f"beyond the reference); is the robot (or simulator) still running?")
             time.sleep(min(remaining, 0.001))
 
@@ -475,10 +475,10 @@ class FrankyEnvironment:
         if not waypoints:
             return measured, 0.0, events
         start = self.clock()
-        deadline = time.perf_counter() + (len(poses) - 1) * dt + self.tracking.timeout
+        deadline = time.perf_counter() + (len(poses) - 1) * dt + self.controller.timeout
         with _robot_errors("track (CartesianWaypointMotion)"):
             self.robot.move(franky.CartesianWaypointMotion(waypoints,
-                                                           relative_dynamics_factor=self.tracking.dynamics_factor),
+                                                           relative_dynamics_factor=self.controller.dynamics_factor),
                             asynchronous=True)
             future = self._follow_gripper(poses, 0, None, events)
             for k in range(1, len(poses)):
@@ -489,7 +489,7 @@ class FrankyEnvironment:
             while not self.robot.join_motion(0.05):
                 if time.perf_counter() > deadline:
                     self._abort()
-                    raise MotionError(f"track: the waypoint motion did not finish {self.tracking.timeout:g} s after "
+                    raise MotionError(f"track: the waypoint motion did not finish {self.controller.timeout:g} s after "
                                       f"the reference's end")
         self._finish_gripper(poses, future, events)
         return measured, self.clock() - start, events
@@ -511,20 +511,20 @@ class FrankyEnvironment:
                                              target_twist=franky.Twist(rotation @ linear, rotation @ angular))
 
         motion = franky.CartesianImpedanceTrackingMotion(
-            translational_stiffness=self.tracking.translational_stiffness,
-            rotational_stiffness=self.tracking.rotational_stiffness)
+            translational_stiffness=self.controller.translational_stiffness,
+            rotational_stiffness=self.controller.rotational_stiffness)
         measured = np.empty_like(poses)
         measured[0] = self.robot_state()
         events: list = []
         end = (len(poses) - 1) * dt
-        deadline = time.perf_counter() + end + self.tracking.settle + self.tracking.timeout
+        deadline = time.perf_counter() + end + self.controller.settle + self.controller.timeout
         with _robot_errors("track (CartesianImpedanceTrackingMotion)"):
             motion.set_reference(reference_at(0.0))
             self.robot.move(motion, asynchronous=True)
             start = self.clock()
             future = self._follow_gripper(poses, 0, None, events)
             k = 1
-            while (elapsed := self.clock() - start) < end + self.tracking.settle:
+            while (elapsed := self.clock() - start) < end + self.controller.settle:
                 if time.perf_counter() > deadline:
                     self._abort()
                     raise MotionError("track: the robot clock stopped advancing during impedance tracking")
@@ -545,7 +545,7 @@ class FrankyEnvironment:
         """Stop a running motion and wait for it to end; a preemption is the expected outcome, not an error."""
         self.robot.stop()
         try:
-            self.robot.join_motion(self.tracking.timeout)
+            self.robot.join_motion(self.controller.timeout)
         except Exception as exc:
             if not (_is_franky_exception(exc) and _is_preemption(exc)):
                 raise

@@ -1,0 +1,210 @@
+"""FrankyEnvironment against a small fake of franky's API (tests/robots/fake_franky.py): no robot, no extra.
+
+What is checked: world/base frames and quaternion order of observe(); track() sends one waypoint per
+reference sample with the reference's timing and measures at the reference instants; the gripper follows the
+opening column; bad references are refused before the robot moves; franky's exceptions become MotionError /
+GripperError carrying franky's message; the guiding context starts and always stops its controller; the
+missing extra is reported in one line.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from skillseq.errors import GripperError, InvalidInput, MotionError, RobotError
+from skillseq.execution import Environment, Reference
+from skillseq.geometry import frames, manifold, quaternion
+from skillseq.robots import franky as robots_franky
+from skillseq.robots.franky import FrankyEnvironment, GripperOptions, ControllerOptions
+from skillseq.robots.recording import Recordable, record_demonstration
+from tests.robots import fake_franky
+
+
+@pytest.fixture
+def fake():
+    with fake_franky.installed() as module:
+        yield module
+
+
+def straight_reference(start: np.ndarray, offset, n: int = 11, dt: float = 0.02, gripper=None) -> Reference:
+    goal = start.copy()
+    goal[:3] += offset
+    u = np.linspace(0.0, 1.0, n)
+    poses = manifold.exp(start, u[:, None] * manifold.log(start, goal))
+    if gripper is not None:
+        poses[:, 7] = gripper
+    return Reference(states=poses, velocities=np.zeros((n, 7)), dt=dt, skill="line", position=0)
+
+
+def test_missing_extra_is_one_line_naming_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "franky", None)        # makes `import franky` fail
+    with pytest.raises(ModuleNotFoundError, match=r"pip install 'skillseq\[franka\]'") as caught:
+        FrankyEnvironment.connect("172.16.0.2")
+    assert "\n" not in str(caught.value)
+
+
+def test_observe_converts_frames_and_quaternion_order(fake):
+    base = np.array([1.0, 2.0, 0.5, np.cos(0.3), 0.0, 0.0, np.sin(0.3)])     # base turned 34° about z
+    cap = np.array([0.3, 0.1, 0.0, 0.5, 0.5, 0.5, 0.5])
+    env = FrankyEnvironment.connect("robot", lambda: {"cap": cap}, base_pose=base)
+    assert isinstance(env, Environment) and isinstance(env, Recordable)
+    assert env.robot.realtime_config == fake.RealtimeConfig.Enforce
+    state = env.observe()
+    # the fake robot's EE in its base frame: (0.4, 0, 0.5), quaternion (x, y, z, w) = (1, 0, 0, 0)
+    in_base = np.array([0.4, 0.0, 0.5, 0.0, 1.0, 0.0, 0.0])
+    expected = frames.compose(base, in_base)
+    np.testing.assert_allclose(state.robot[:3], expected[:3], atol=1e-12)
+    assert manifold.orientation_angle(state.robot[:7], expected) < 1e-9
+    assert state.robot[7] == pytest.approx(0.08)
+    np.testing.assert_allclose(state.objects["cap"], cap)
+
+
+def test_pose_source_errors_name_the_object(fake):
+    env = FrankyEnvironment.connect("robot", lambda: {"cap": [0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0]})
+    with pytest.raises(InvalidInput, match=r"pose_source\(\)\['cap'\]: quaternion .* norm 2"):
+        env.observe()
+    env = FrankyEnvironment.connect("robot", lambda: [1, 2, 3])
+    with pytest.raises(InvalidInput, match="pose_source: must return a mapping"):
+        env.observe()
+
+
+def test_track_sends_one_waypoint_per_sample_and_measures_at_the_instants(fake):
+    env = FrankyEnvironment.connect("robot")
+    start = env.robot_state()
+    reference = straight_reference(start, [0.05, -0.02, -0.03], n=11)
+    result = env.track(reference)
+    motion = env.robot.motions[-1]
+    assert isinstance(motion, fake.CartesianWaypointMotion) and len(motion.waypoints) == 10
+    assert {w.minimum_time.to_sec() for w in motion.waypoints} == {0.02}
+    sent = np.stack([np.r_[w.target.pose.end_effector_pose.translation,
+                           quaternion.from_xyzw(w.target.pose.end_effector_pose.quaternion)] for w in motion.waypoints])
+    np.testing.assert_allclose(sent[:, :3], reference.states[1:, :3], atol=1e-12)
+    assert np.all(manifold.orientation_angle(sent, reference.states[1:, :7]) < 1e-9)
+    # velocity of the middle waypoints: the straight line's constant speed (0.0616 m over 0.2 s)
+    speed = np.linalg.norm(np.stack([w.target.velocity.end_effector_twist.linear for w in motion.waypoints]), axis=1)
+    np.testing.assert_allclose(speed[:-1], np.linalg.norm([0.05, -0.02, -0.03]) / 0.2, rtol=1e-9)
+    assert speed[-1] == 0.0
+    # the fake reaches waypoint k one period after k-1, so the samples lag by at most one period
+    assert result.states.shape == (11, 8)
+    assert result.info["max_error"] <= 0.0062 + 1e-3
+    assert result.info["final_error"] < 1e-9
+    np.testing.assert_allclose(result.info["errors"], np.linalg.norm(result.states[:, :3] - reference.states[:, :3],
+                                                                     axis=1))
+
+
+def test_waypoint_quaternions_keep_the_robots_hemisphere(fake):
+    """The fake robot reports (x, y, z, w) = (1, 0, 0, 0); skillseq's own form of it is w-first with either sign.
+    Every waypoint must be sent in the robot's hemisphere, or a motion generator may turn a full circle."""
+    env = FrankyEnvironment.connect("robot")
+    start = env.robot_state()
+    start[3:7] = [0.0, -1.0, 0.0, 0.0]            # the same orientation, opposite sign
+    env.track(straight_reference(start, [0.0, 0.0, -0.02], n=5))
+    sent = np.stack([w.target.pose.end_effector_pose.quaternion for w in env.robot.motions[-1].waypoints])
+    assert np.all(sent @ np.array([1.0, 0.0, 0.0, 0.0]) > 0.99)
+
+
+def test_bad_references_are_refused_before_the_robot_moves(fake):
+    env = FrankyEnvironment.connect("robot", controller=ControllerOptions(workspace=((0.2, -0.3, 0.1), (0.7, 0.3, 0.8))))
+    start = env.robot_state()
+    far = start.copy()
+    far[0] += 0.2
+    with pytest.raises(InvalidInput, match=r"starts 20\.0 cm from the TCP"):
+        env.track(straight_reference(far, [0.0, 0.0, 0.0]))
+    with pytest.raises(InvalidInput, match=r"reference.states\[\d+\]: position .* outside the workspace"):
+        env.track(straight_reference(start, [0.0, 0.0, -0.45], n=200))
+    with pytest.raises(InvalidInput, match=r"moves at .* m/s, faster than ControllerOptions.max_speed"):
+        env.track(straight_reference(start, [0.0, 0.0, -0.3], n=11))
+    with pytest.raises(InvalidInput, match=r"reference.states\[0, 7\]: gripper opening 0\.1000 m outside \[0, 0\.0800\]"):
+        env.track(straight_reference(start, [0.0, 0.0, 0.0], gripper=0.1))
+    assert env.robot.motions == []
+
+
+def test_options_refuse_bad_values():
+    with pytest.raises(InvalidInput, match="mode"):
+        ControllerOptions(mode="fast")
+    with pytest.raises(InvalidInput, match="dynamics_factor"):
+        ControllerOptions(dynamics_factor=1.5)
+    with pytest.raises(InvalidInput, match="workspace"):
+        ControllerOptions(workspace=((0, 0, 0), (1, 1, -1)))
+    with pytest.raises(InvalidInput, match="GripperOptions.force"):
+        GripperOptions(force=0.0)
+
+
+def test_gripper_follows_the_opening_column(fake):
+    env = FrankyEnvironment.connect("robot", gripper_options=GripperOptions(tolerance=0.01))
+    start = env.robot_state()
+    opening = np.r_[np.linspace(0.08, 0.03, 6), np.full(5, 0.03)]
+    result = env.track(straight_reference(start, [0.0, 0.0, 0.0], gripper=opening))
+    commands = env.gripper.commands
+    assert all(name == "grasp" for name, _ in commands)              # closing
+    assert commands[-1][1] == pytest.approx(0.03)                     # the last opening is always commanded
+    widths = [width for _, width in commands]
+    assert all(abs(b - a) > 0.01 - 1e-12 for a, b in zip([0.08] + widths[:-1], widths[:-1]))
+    assert [event[1] for event in result.info["gripper"]] == [name for name, _ in commands]
+    # opening again uses move
+    result = env.track(straight_reference(env.robot_state(), [0.0, 0.0, 0.0], gripper=0.07))
+    assert env.gripper.commands[-1] == ("move", pytest.approx(0.07))
+
+
+def test_robot_errors_carry_the_robots_message(fake):
+    env = FrankyEnvironment.connect("robot")
+    message = 'libfranka: Move command aborted: motion aborted by reflex! ["cartesian_reflex"]'
+    env.robot.fail_motion_after = (0.05, fake.ControlException(message))
+    with pytest.raises(MotionError) as caught:
+        env.track(straight_reference(env.robot_state(), [0.03, 0.0, 0.0], n=21))
+    assert "ControlException" in str(caught.value) and message in str(caught.value)
+    assert isinstance(caught.value.__cause__, fake.ControlException)
+    assert env.recover()
+
+    env.gripper.gripper_error = fake.CommandException("libfranka gripper: command failed!")
+    with pytest.raises(GripperError, match="CommandException: libfranka gripper: command failed!"):
+        env.track(straight_reference(env.robot_state(), [0.0, 0.0, 0.0], gripper=0.02))
+    env.track(straight_reference(env.robot_state(), [0.0, 0.0, 0.0], gripper=0.02))       # closes fine now
+    env.gripper.move_result = False
+    with pytest.raises(GripperError, match="gripper move to 0.0800 m failed"):
+        env.track(straight_reference(env.robot_state(), [0.0, 0.0, 0.0], gripper=0.08))
+    assert issubclass(MotionError, RobotError) and issubclass(GripperError, RobotError)
+
+
+def test_impedance_controller_streams_interpolated_references(fake):
+    env = FrankyEnvironment.connect("robot", controller=ControllerOptions(mode="impedance", settle=0.05))
+    reference = straight_reference(env.robot_state(), [0.0, 0.03, 0.0], n=11)
+    result = env.track(reference)
+    motion = env.robot.motions[-1]
+    assert isinstance(motion, fake.CartesianImpedanceTrackingMotion)
+    np.testing.assert_allclose(motion.reference.target.translation, reference.states[-1, :3], atol=1e-12)
+    assert result.info["final_error"] < 1e-9 and result.info["max_error"] < 0.004
+    assert env.robot.stopped >= 1 and not env.robot.is_in_control
+
+
+def test_guiding_modes_start_and_always_stop(fake):
+    env = FrankyEnvironment.connect("robot")
+    with env.guiding("zero_torque"):
+        motion = env.robot.motions[-1]
+        assert isinstance(motion, fake.SimpleTorqueMotion) and motion.signal_timeout is None
+        assert env.robot.is_in_control
+    assert not env.robot.is_in_control
+    with pytest.raises(KeyError), env.guiding("zero_torque"):
+        raise KeyError("the person let go")
+    assert not env.robot.is_in_control
+    with env.guiding("robot"):
+        assert env.robot.guiding_mode == ([True] * 6, True)
+    with pytest.raises(InvalidInput, match="guiding: mode must be one of"), env.guiding("free"):
+        pass
+
+
+def test_record_demonstration_on_the_fake_robot(fake):
+    cap = np.array([0.3, 0.1, 0.0, 1.0, 0.0, 0.0, 0.0])
+    env = FrankyEnvironment.connect("robot", lambda: {"cap": cap})
+    demo = record_demonstration(env, 0.2, rate=50.0, label="still")
+    assert demo.n_samples == 11 and demo.dt == pytest.approx(0.02) and demo.label == "still"
+    np.testing.assert_allclose(demo.objects["cap"], np.repeat(cap[None], 11, axis=0))
+    assert not env.robot.is_in_control
+
+
+def test_robots_module_imports_without_franky(monkeypatch):
+    monkeypatch.setitem(sys.modules, "franky", None)
+    assert robots_franky.twist_from_tangent(np.r_[0, 0, 0, 1.0, 0, 0, 0], np.zeros(6))[0].shape == (3,)
