@@ -16,13 +16,16 @@ qy, qz], ...}}``; a goal file holds ``{"robot": [...]}`` (or just the 8-vector).
     skillseq show grasp.skill --figure grasp.png [--demos DEMOS]    ... and its figure (skillseq.plot)
 
 Every command prints one line ``skillseq: error: ...`` and exits with status 2 on bad input
-(missing or corrupt files, unknown frames, wrong arguments), 1 on an internal failure or when a robot refuses or
-aborts a command (reflex, lost connection).
+(missing, corrupt or hostile files, unknown frames, wrong arguments — argparse's own errors included),
+never a traceback. When a robot refuses or aborts a command (reflex, lost connection) it prints the same line
+and exits with status 1. An internal failure (a bug) prints one line ``skillseq: internal error: ...`` and
+exits with status 1; ``SKILLSEQ_DEBUG=1`` shows its traceback. An interrupt (Ctrl-C) exits with status 130.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -30,34 +33,79 @@ from pathlib import Path
 
 import numpy as np
 
+from skillseq import strictjson
 from skillseq.errors import InvalidInput, RobotError, SkillseqError
 from skillseq.models.initialization import FEATURE_SCALINGS
 from skillseq.models.learning import LearningOptions
 from skillseq.planning.cascade import DIVERGENCES, TRANSITION_WEIGHTINGS, CascadeOptions
 
 EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 1
+EXIT_INTERRUPTED = 130
+
+
+class _UsageError(Exception):
+    """argparse found a bad command line (its message is one line)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``skillseq: error: <message>`` (no usage block), status 2."""
+
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        raise _UsageError(f"{message} (see {self.prog} --help)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``skillseq`` console script; returns the exit status."""
     parser = _parser()
-    arguments = parser.parse_args(argv)
-    if not hasattr(arguments, "run"):
-        parser.print_help()
-        return EXIT_BAD_INPUT
     try:
+        arguments = parser.parse_args(argv)
+        if not hasattr(arguments, "run"):
+            parser.print_help()
+            return EXIT_BAD_INPUT
         return arguments.run(arguments) or 0
+    except _UsageError as exc:
+        return _fail(str(exc))
     except RobotError as exc:           # the robot refused or aborted: not the user's input, but no traceback either
-        print(f"skillseq: error: {exc}", file=sys.stderr)
-        return 1
-    except (SkillseqError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"skillseq: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        print(f"skillseq: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_INTERNAL
+    except (SkillseqError, OSError) as exc:
+        return _fail(_describe(exc))
+    except KeyboardInterrupt:
+        print("skillseq: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # a bug: one line, not a traceback, unless asked for
+        if os.environ.get("SKILLSEQ_DEBUG"):
+            raise
+        message = " ".join(str(exc).split())
+        print(f"skillseq: internal error: {type(exc).__name__}: {message} (SKILLSEQ_DEBUG=1 shows the traceback)",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def _fail(message: str) -> int:
+    print(f"skillseq: error: {' '.join(message.split())}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _describe(exc: BaseException) -> str:
+    """A one-line description; an OSError names its file and the system's reason."""
+    if isinstance(exc, OSError) and not isinstance(exc, SkillseqError) and exc.strerror:
+        names = " -> ".join(str(name) for name in (exc.filename, exc.filename2) if name is not None)
+        return f"{names}: {exc.strerror}" if names else exc.strerror
+    return str(exc)
+
+
+def _output_folder(path: Path, option: str) -> Path:
+    """An output directory argument: refused when it names an existing file."""
+    if path.exists() and not path.is_dir():
+        raise InvalidInput(f"{option}: {path} exists and is not a directory")
+    return path
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="skillseq", description="Learn object-centric skills from demonstrations "
-                                     "and sequence them into tasks (TP-HSMM, modified Viterbi, Riemannian LQT).")
+    parser = _Parser(prog="skillseq", description="Learn object-centric skills from demonstrations "
+                     "and sequence them into tasks (TP-HSMM, modified Viterbi, Riemannian LQT).")
     commands = parser.add_subparsers(title="commands", metavar="COMMAND")
 
     demo = commands.add_parser("demo", help="run the main demonstration job and print its tables")
@@ -204,6 +252,7 @@ def _generate(arguments: argparse.Namespace) -> int:
         raise InvalidInput(f"--skill: unknown skill '{arguments.skill}'; known: {', '.join(SKILLS)}")
     if arguments.count < 1:
         raise InvalidInput(f"--count: must be at least 1, got {arguments.count}")
+    _output_folder(arguments.out, "--out")
     demos = generate_demonstrations(arguments.skill, arguments.count, arguments.seed, arguments.out, progress=True)
     print(f"{len(demos)} demonstrations of '{arguments.skill}' -> {arguments.out / (arguments.skill + '.demos')}")
     return 0
@@ -296,11 +345,8 @@ def read_goal(path: Path) -> np.ndarray:
 
 
 def _read_json(path: Path):
-    import json
-    try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise InvalidInput(f"{path}: not valid JSON ({exc})") from None
+    """Strict JSON (UTF-8, no NaN, bounded size, depth and numbers: :mod:`skillseq.strictjson`)."""
+    return strictjson.read(path)
 
 
 def _run(arguments: argparse.Namespace) -> int:
@@ -418,6 +464,7 @@ def _demo(arguments: argparse.Namespace) -> int:
     simulated cell; prints the tables and writes the report folder."""
     from skillseq.experiment import run_experiment
 
+    _output_folder(arguments.out, "--out")
     result = run_experiment(arguments.out, seed=arguments.seed, trials=arguments.trials, quick=arguments.quick,
                             cache_dir=arguments.cache, workers=arguments.workers, log=print)
     print()

@@ -47,22 +47,25 @@ class Demonstration:
         if len(robot) < 2:
             raise InvalidDemonstration(f"demonstration.robot: needs at least 2 samples, got {len(robot)}")
         checked = {}
-        for name, poses in dict(self.objects).items():
+        objects = validation.mapping(self.objects, "demonstration.objects", InvalidDemonstration)
+        for name, poses in objects.items():
+            validation.text(name, "demonstration.objects: object name", InvalidDemonstration, empty=False)
             if name in RESERVED_FRAMES:
                 raise InvalidDemonstration(f"demonstration.objects: '{name}' is reserved for the robot/global frame")
             where = f"demonstration.objects['{name}']"
-            poses = np.asarray(poses, dtype=float)
+            poses = validation.as_array(poses, where, (7,), error=InvalidDemonstration)
             if poses.ndim == 1:
                 poses = np.broadcast_to(poses, (len(robot), poses.shape[0]))
             poses = validation.object_poses(poses, where, ndim=2, error=InvalidDemonstration)
             if len(poses) != len(robot):
                 raise InvalidDemonstration(f"{where}: has {len(poses)} samples but robot has {len(robot)}")
             checked[name] = poses
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise InvalidDemonstration(f"demonstration.dt: must be a positive number of seconds, got {self.dt}")
+        dt = validation.period(self.dt, "demonstration.dt", InvalidDemonstration)
+        if self.label is not None:
+            validation.text(self.label, "demonstration.label", InvalidDemonstration)
         object.__setattr__(self, "robot", robot)
         object.__setattr__(self, "objects", checked)
-        object.__setattr__(self, "dt", float(self.dt))
+        object.__setattr__(self, "dt", dt)
 
     @property
     def n_samples(self) -> int:
@@ -120,16 +123,34 @@ def load_demonstrations(path: str | Path) -> list[Demonstration]:
     records = header.get("demonstrations")
     if not isinstance(records, list) or not records:
         raise InvalidModelFile(f"{path}: header field 'demonstrations' must be a non-empty list")
-    demonstrations = []
+    demonstrations, used = [], set()
     for i, record in enumerate(records):
+        where = f"{path}: demonstration {i}"
         try:
-            robot = arrays[f"demo{i}/robot"]
-            objects = {name: arrays[f"demo{i}/object/{name}"] for name in record["objects"]}
-            dt, label = record["dt"], record.get("label")
-        except (KeyError, TypeError) as exc:
-            raise InvalidModelFile(f"{path}: demonstration {i} is incomplete (missing {exc})") from None
-        try:
-            demonstrations.append(Demonstration(robot=robot, objects=objects, dt=dt, label=label))
+            record = validation.mapping(record, where, InvalidModelFile)
+            missing = [name for name in ("n_samples", "dt", "objects") if name not in record]
+            missing += [f"demo{i}/robot"] if f"demo{i}/robot" not in arrays else []
+            if missing:
+                raise InvalidModelFile(f"{where} is incomplete (missing {missing})")
+            names = validation.names(record["objects"], f"{where}: objects", InvalidModelFile)
+            n_samples = validation.integer(record["n_samples"], f"{where}: n_samples", 2, error=InvalidModelFile)
+            label = record.get("label")
+            if label is not None:
+                validation.text(label, f"{where}: label", InvalidModelFile)
+            keys = [f"demo{i}/robot"] + [f"demo{i}/object/{name}" for name in names]
+            absent = [key for key in keys if key not in arrays]
+            if absent:
+                raise InvalidModelFile(f"{where} is incomplete (missing the arrays {absent})")
+            robot = validation.real_array(arrays[keys[0]], f"{where}: robot", (n_samples, 8), InvalidModelFile)
+            objects = {name: validation.real_array(arrays[key], f"{where}: object '{name}'", (n_samples, 7),
+                                                   InvalidModelFile)
+                       for name, key in zip(names, keys[1:])}
+            used.update(keys)
+            demonstrations.append(Demonstration(robot=robot, objects=objects, dt=record["dt"], label=label))
         except InvalidDemonstration as exc:
-            raise InvalidDemonstration(f"{path}: demonstration {i}: {exc}") from None
+            raise InvalidDemonstration(f"{where}: {exc}") from None
+    unused = sorted(set(arrays) - used)
+    if unused:
+        raise InvalidModelFile(f"{path}: holds arrays no demonstration record lists ({len(records)} records): "
+                               f"{unused[:5]}{' ...' if len(unused) > 5 else ''}")
     return demonstrations

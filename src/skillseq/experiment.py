@@ -68,6 +68,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from tqdm import tqdm
 
+from skillseq import strictjson, validation
 from skillseq.demonstration import Demonstration, load_demonstrations, save_demonstrations
 from skillseq.errors import InvalidInput
 from skillseq.execution import Reference, TrackResult, execute
@@ -545,19 +546,49 @@ def run_trial(report: str | Path, sequence: str, seed: int, video: str | Path | 
     inputs_path = report / TRIAL_INPUTS
     if not inputs_path.is_file():
         raise InvalidInput(f"{report}: not a report folder of `skillseq demo` (no {TRIAL_INPUTS})")
+    seed = validation.seed(seed)
+    noise = {key: validation.real(value, key, 0.0) for key, value in (("position_noise", position_noise),
+                                                                      ("orientation_noise", orientation_noise))
+             if value is not None}
+    tasks, goals, labels, skills = _trial_inputs(report, inputs_path)
     try:
-        inputs = json.loads(inputs_path.read_text())
-        tasks = {name: str(report / path) for name, path in inputs["tasks"].items()}
-        goals, labels = inputs["goals"], inputs["labels"]
-        # reports written before selection existed list no skills: they are in skills/ all the same
-        skills = [str(report / path) for path in inputs.get("skills", [f"skills/{s.name}.skill" for s in SKILLS])]
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
-        raise InvalidInput(f"{inputs_path}: corrupt ({type(exc).__name__}: {exc})") from None
-    noise = {key: value for key, value in (("position_noise", position_noise),
-                                           ("orientation_noise", orientation_noise)) if value is not None}
-    return _trial_job({"sequence": sequence, "seed": int(seed), "tasks": tasks, "goals": goals, "labels": labels,
-                       "skills": skills, "keep_trajectory": False, "video": None if video is None else str(video),
-                       "noise": noise})
+        return _trial_job({"sequence": sequence, "seed": seed, "tasks": tasks, "goals": goals, "labels": labels,
+                           "skills": skills, "keep_trajectory": False, "video": None if video is None else str(video),
+                           "noise": noise})
+    except KeyError as exc:  # every field's type is checked; a skill or label the trial needs may still be absent
+        raise InvalidInput(f"{inputs_path}: corrupt (lacks the entry {exc} this trial needs)") from None
+
+
+def _trial_inputs(report: Path, inputs_path: Path) -> tuple[dict, dict, dict, list[str]]:
+    """Tasks (every one loaded once, so a corrupt file fails here), goals, labels and skill files of a report,
+    each field checked for type; raises :class:`InvalidInput` naming the file and the field."""
+    where = str(inputs_path)
+    inputs = validation.mapping(strictjson.read(inputs_path), where)
+    missing = [name for name in ("tasks", "goals", "labels") if name not in inputs]
+    if missing:
+        raise InvalidInput(f"{where}: corrupt (lacks the field(s) {missing})")
+    tasks = {}
+    for name, relative in validation.mapping(inputs["tasks"], f"{where}: tasks").items():
+        path = report / validation.text(relative, f"{where}: tasks[{name!r}]", empty=False)
+        Task.load(path)
+        tasks[name] = str(path)
+    absent = sorted({name for names in SEQUENCES.values() for name in names} - set(tasks))
+    if absent:
+        raise InvalidInput(f"{where}: corrupt (no task file for {absent})")
+    goals = {}
+    for skill, by_label in validation.mapping(inputs["goals"], f"{where}: goals").items():
+        goals[skill] = {label: validation.robot_states(goal, f"{where}: goals[{skill!r}][{label!r}]", ndim=1).tolist()
+                        for label, goal in validation.mapping(by_label, f"{where}: goals[{skill!r}]").items()}
+    labels = {}
+    for skill, by_component in validation.mapping(inputs["labels"], f"{where}: labels").items():
+        labels[skill] = {component: validation.text(label, f"{where}: labels[{skill!r}][{component!r}]")
+                         for component, label in validation.mapping(by_component, f"{where}: labels[{skill!r}]").items()}
+    # reports written before selection existed list no skills: they are in skills/ all the same
+    listed = inputs.get("skills", [f"skills/{s.name}.skill" for s in SKILLS])
+    if not isinstance(listed, list):
+        raise InvalidInput(f"{where}: skills: expected a list of paths, got {type(listed).__name__}")
+    skills = [str(report / validation.text(path, f"{where}: skills[{i}]", empty=False)) for i, path in enumerate(listed)]
+    return tasks, goals, labels, skills
 
 
 def _category(reason: str) -> str:
@@ -589,7 +620,12 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 10, quick: 
         position_noise, orientation_noise: RMS perception errors (m, rad) of the cell during single-skill
             runs and trials (default: :mod:`skillseq.sim.perception`'s 1 cm and 3°); for sensitivity studies.
     """
+    seed = validation.seed(seed)
+    trials = validation.integer(trials, "trials", 1)
+    workers = validation.integer(workers, "workers", 1)
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InvalidInput(f"out_dir: {out} exists and is not a directory")
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     for folder in ("skills", "tasks", "figures", "videos"):
         (out / folder).mkdir(parents=True, exist_ok=True)

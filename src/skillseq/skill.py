@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skillseq import archive
+from skillseq import archive, validation
 from skillseq.demonstration import Demonstration
 from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile, UnknownFrame
 from skillseq.geometry import frames as frame_ops
@@ -28,10 +28,12 @@ from skillseq.planning import lqt
 from skillseq.planning.lqt import TrackingOptions
 from skillseq.planning.plan import ComponentPlan, decode_components, plan_components
 from skillseq.planning.viterbi import Segment
-from skillseq.state import RESERVED_FRAMES, State
+from skillseq.state import RESERVED_FRAMES, State, as_state
 
 FILE_KIND = "skill"
 FILE_VERSION = 1
+MAX_COMPONENTS = 10_000
+"""Most components K a skill may be learned with (the paper uses at most 28)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,6 +72,16 @@ class Skill:
     training: LearningResult | None = field(default=None, repr=False)
     conditions: ConditionModels | None = field(default=None, repr=False)
 
+    def __post_init__(self) -> None:
+        validation.text(self.name, "Skill.name", empty=False)
+        if not isinstance(self.model, TPHSMM):
+            raise InvalidInput(f"Skill.model: expected a TPHSMM, got {type(self.model).__name__}")
+        object.__setattr__(self, "dt", validation.period(self.dt, "Skill.dt"))
+        object.__setattr__(self, "info", dict(validation.mapping(self.info, "Skill.info")))
+        if self.conditions is not None and not isinstance(self.conditions, ConditionModels):
+            raise InvalidInput(f"Skill.conditions: expected ConditionModels or None, got "
+                               f"{type(self.conditions).__name__}")
+
     @property
     def frames(self) -> tuple[str, ...]:
         """The task parameters TP_a (frame names)."""
@@ -93,7 +105,10 @@ class Skill:
             options: EM's limits, variance floors and initialization (:class:`LearningOptions`).
             on_iteration: progress callback ``(iteration, log_likelihood)``.
         """
+        validation.text(name, "name", empty=False)
+        demonstrations = _checked_demonstrations(demonstrations)
         frames = _checked_frames(frames, demonstrations, n_components, branches)
+        seed = validation.seed(seed)
         dt = demonstrations[0].dt
         for index, demo in enumerate(demonstrations):
             if abs(demo.dt - dt) > 1e-12:
@@ -132,6 +147,7 @@ class Skill:
             horizon: number of steps T (default: the mean demonstration length T̄).
             restrict_final: end s* in a final component.
         """
+        state = as_state(state)
         return plan_components(self.model, state.frame_poses(self.frames), state.robot, goal, horizon, restrict_final)
 
     def reproduce(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
@@ -142,6 +158,8 @@ class Skill:
         Args: as :meth:`plan`, and ``tracking``: the LQT's weights and limits (``dt`` is the skill's).
         """
         plan = self.plan(state, goal, horizon, restrict_final)
+        if not isinstance(tracking, TrackingOptions):
+            raise InvalidInput(f"tracking: expected a TrackingOptions, got {type(tracking).__name__}")
         result = lqt.track(plan.means, plan.covariances, state.robot, dt=self.dt, options=tracking)
         return Reproduction(components=plan.path, segments=plan.segments, states=result.states,
                             velocities=result.velocities, means=plan.means, covariances=plan.covariances,
@@ -159,18 +177,22 @@ class Skill:
 
     @classmethod
     def from_record(cls, header: Mapping, arrays: Mapping[str, np.ndarray], where: str, prefix: str = "") -> Skill:
-        """Rebuild and check a skill written by :meth:`to_record`; raises :class:`InvalidModelFile` naming
-        ``where`` and the field that is missing or wrong."""
+        """Rebuild and check a skill written by :meth:`to_record`, every field checked for type and range;
+        raises :class:`InvalidModelFile` naming ``where`` and the field that is missing or wrong."""
         try:
+            header = validation.mapping(header, f"{where}: skill record")
+            missing = [name for name in ("name", "dt", "info", "model") if name not in header]
+            if missing:
+                raise InvalidInput(f"{where}: lacks the field {missing[0]!r}")
+            name = validation.text(header["name"], f"{where}: name", empty=False)
+            dt = validation.period(header["dt"], f"{where}: dt")
+            info = validation.mapping(header["info"], f"{where}: info")
             model = model_from_record(header["model"], arrays, where, prefix + "model/")
             conditions = None
             if "conditions" in header:
                 conditions = conditions_from_record(header["conditions"], arrays, where, prefix + "conditions/")
                 conditions.check(model.initial_components, model.final_components, where)
-            return cls(name=str(header["name"]), model=model, dt=float(header["dt"]), info=dict(header["info"]),
-                       conditions=conditions)
-        except KeyError as exc:
-            raise InvalidModelFile(f"{where}: lacks the field {exc}") from None
+            return cls(name=name, model=model, dt=dt, info=dict(info), conditions=conditions)
         except InvalidInput as exc:
             raise InvalidModelFile(str(exc)) from None
 
@@ -187,6 +209,18 @@ class Skill:
         return cls.from_record(header, arrays, f"{path}")
 
 
+def _checked_demonstrations(demonstrations: object) -> tuple[Demonstration, ...]:
+    if not isinstance(demonstrations, (list, tuple)):
+        raise InvalidDemonstration(f"demonstrations: expected a list of skillseq.Demonstration, got "
+                                   f"{type(demonstrations).__name__}")
+    if not demonstrations:
+        raise InvalidDemonstration("demonstrations: none given")
+    for index, demo in enumerate(demonstrations):
+        if not isinstance(demo, Demonstration):
+            raise InvalidDemonstration(f"demonstration {index}: expected a skillseq.Demonstration, got {type(demo).__name__}")
+    return tuple(demonstrations)
+
+
 def local_trajectories(demo: Demonstration, frames: Sequence[str]) -> np.ndarray:
     """The demonstration seen from each frame at its start: ``f_{X_p}⁻¹(ξ_t)``, shape ``(T, P, 8)`` (docs/theory.md §6.2)."""
     return np.stack([frame_ops.to_local(demo.frame_pose(name, 0), demo.robot) for name in frames], axis=1)
@@ -196,20 +230,12 @@ def _checked_frames(frames: Sequence[str], demonstrations: Sequence[Demonstratio
                     branches: int) -> tuple[str, ...]:
     if isinstance(frames, str):
         frames = [frames]
-    frames = tuple(frames)
+    frames = validation.names(frames, "frames", noun="a frame")
     if not frames:
         raise InvalidInput("frames: a skill needs at least one frame (an object name, 'r' or 'g')")
-    if len(set(frames)) != len(frames):
-        raise InvalidInput(f"frames: {list(frames)} names a frame twice")
-    if not demonstrations:
-        raise InvalidDemonstration("demonstrations: none given")
-    if not isinstance(n_components, (int, np.integer)) or n_components < 1:
-        raise InvalidInput(f"n_components: must be a positive integer, got {n_components!r}")
-    if not isinstance(branches, (int, np.integer)) or not 1 <= branches <= n_components:
-        raise InvalidInput(f"branches: must be an integer in 1..n_components={n_components}, got {branches!r}")
+    n_components = validation.integer(n_components, "n_components", 1, MAX_COMPONENTS)
+    validation.integer(branches, f"branches (1..n_components={n_components})", 1, n_components)
     for index, demo in enumerate(demonstrations):
-        if not isinstance(demo, Demonstration):
-            raise InvalidDemonstration(f"demonstration {index}: expected a skillseq.Demonstration, got {type(demo).__name__}")
         missing = [name for name in frames if name not in RESERVED_FRAMES and name not in demo.objects]
         if missing:
             raise UnknownFrame(f"demonstration {index}: frame(s) {missing} are not among its objects "

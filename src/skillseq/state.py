@@ -35,6 +35,13 @@ def entity_pose(name: str, robot: np.ndarray, objects: Mapping[str, np.ndarray],
     return np.asarray(objects[name], dtype=float).copy()
 
 
+def as_state(value: object, name: str = "state") -> "State":
+    """``value`` if it is a :class:`State` (a dict or an array is not: build one with ``State(robot, objects)``)."""
+    if not isinstance(value, State):
+        raise validation.InvalidInput(f"{name}: expected a skillseq.State, got {type(value).__name__}")
+    return value
+
+
 @dataclass(frozen=True)
 class State:
     """An observed system state: robot ``(8,)`` and object poses ``{name: (7,)}`` in the world frame.
@@ -48,7 +55,8 @@ class State:
     def __post_init__(self) -> None:
         object.__setattr__(self, "robot", validation.robot_states(self.robot, "state.robot", ndim=1))
         checked = {}
-        for name, pose in dict(self.objects).items():
+        for name, pose in validation.mapping(self.objects, "state.objects").items():
+            validation.text(name, "state.objects: object name", empty=False)
             if name in RESERVED_FRAMES:
                 raise validation.InvalidInput(f"state.objects: '{name}' is reserved for the robot/global frame")
             checked[name] = validation.object_poses(pose, f"state.objects['{name}']", ndim=1)

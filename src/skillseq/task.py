@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skillseq import archive
+from skillseq import archive, validation
 from skillseq.errors import InfeasibleHorizon, InvalidInput, InvalidModelFile
 from skillseq.models.conditions import ConditionModels
 from skillseq.models.tphsmm import TPHSMM
@@ -34,7 +34,7 @@ from skillseq.planning.diagnosis import infeasibility_message
 from skillseq.planning.plan import plan_components
 from skillseq.planning.viterbi import Segment
 from skillseq.skill import Skill
-from skillseq.state import State
+from skillseq.state import State, as_state
 
 FILE_KIND = "task"
 FILE_VERSION = 1
@@ -136,6 +136,8 @@ class Task:
         if not isinstance(options, CascadeOptions):
             raise InvalidInput(f"Task.compose: options must be a skillseq.planning.cascade.CascadeOptions, got "
                                f"{type(options).__name__}")
+        if not isinstance(skills, (list, tuple)):
+            raise InvalidInput(f"Task.compose: skills must be a list of skillseq.Skill, got {type(skills).__name__}")
         skills = tuple(skills)
         _check_skills(skills)
         first = skills[0]
@@ -161,8 +163,7 @@ class Task:
 
     def suffix(self, position: int) -> Task:
         """The task made of skills ``position..N−1`` with the same options (for replanning mid-task)."""
-        if not 0 <= position < len(self.skills):
-            raise InvalidInput(f"position: must be in 0..{len(self.skills) - 1}, got {position}")
+        position = validation.integer(position, "position", 0, len(self.skills) - 1)
         return Task.compose(self.skills[position:], self.options)
 
     def plan(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
@@ -181,7 +182,8 @@ class Task:
             InfeasibleHorizon: no path of T steps reaches a final component; the message says whether
                 eq. (4) left no way into a later skill or the horizon does not fit the durations.
         """
-        horizon = self.model.mean_length if horizon is None else horizon
+        state = as_state(state)
+        horizon = self.model.mean_length if horizon is None else validation.horizon(horizon)
         try:
             result = plan_components(self.model, state.frame_poses(self.model.frames), state.robot, goal, horizon,
                                      restrict_final)
@@ -228,21 +230,29 @@ class Task:
         """Rebuild and check a task written by :meth:`to_record`; raises :class:`InvalidModelFile` naming
         ``where`` and what is missing or inconsistent."""
         try:
+            header = validation.mapping(header, f"{where}: task record")
+            missing = [name for name in ("name", "dt", "options", "skills", "model", "conditions") if name not in header]
+            if missing:
+                raise InvalidInput(f"{where}: task file lacks the field {missing[0]!r}")
+            records = header["skills"]
+            if not isinstance(records, list) or not records:
+                raise InvalidInput(f"{where}: task field 'skills' must be a non-empty list of skill records")
             skills = tuple(Skill.from_record(record, arrays, f"{where}: skill {n}", f"skills/{n}/")
-                           for n, record in enumerate(header["skills"]))
+                           for n, record in enumerate(records))
             composed = Skill.from_record({**header, "info": {}}, arrays, where)
-            junctions = tuple(Junction(*(np.asarray(arrays[f"junctions/{n}/{name}"]) for name in JUNCTION_ARRAYS))
+            if any(abs(skill.dt - composed.dt) > 1e-12 for skill in skills):
+                raise InvalidInput(f"{where}: the skills' dt {[skill.dt for skill in skills]} differ from the task's "
+                                   f"dt = {composed.dt}")
+            junctions = tuple(_junction_from_arrays(arrays, n, skills, composed.model, where)
                               for n in range(len(skills) - 1))
-            options = CascadeOptions(**header["options"])
+            options = CascadeOptions.from_record(header["options"], f"{where}: options")
             missing = [n for n, skill in enumerate(skills) if skill.conditions is None]
             if composed.conditions is None or missing:
                 raise InvalidModelFile(f"{where}: task file lacks the condition models of "
                                        f"{'the composed model' if composed.conditions is None else f'skill {missing[0]}'}")
             check_provenance(composed.model, [(skill.name, skill.model.n_components) for skill in skills], where)
-        except KeyError as exc:
-            raise InvalidModelFile(f"{where}: task file lacks the field {exc}") from None
-        except (InvalidInput, TypeError) as exc:
-            raise InvalidModelFile(f"{exc}" if isinstance(exc, InvalidInput) else f"{where}: {exc}") from None
+        except InvalidInput as exc:
+            raise InvalidModelFile(str(exc)) from None
         return cls(skills=skills, model=composed.model, conditions=composed.conditions, junctions=junctions,
                    options=options)
 
@@ -271,3 +281,28 @@ def _check_skills(skills: tuple[Skill, ...]) -> None:
         if abs(skill.dt - skills[0].dt) > 1e-12:
             raise InvalidInput(f"Task.compose: skill {n} ('{skill.name}') has dt = {skill.dt}, skill 0 "
                                f"('{skills[0].name}') dt = {skills[0].dt}; horizons would mix time scales")
+
+
+def _junction_from_arrays(arrays: Mapping[str, np.ndarray], n: int, skills: tuple[Skill, ...], model: TPHSMM,
+                          where: str) -> Junction:
+    """Eq. (4) of cascade step n: final components (indices of the composed model, ascending), the next
+    skill's initial components, finite costs and log-weights ≤ 0 (−inf where pruned), of one shape."""
+    prefix = f"junctions/{n}/"
+    missing = [prefix + name for name in JUNCTION_ARRAYS if prefix + name not in arrays]
+    if missing:
+        raise InvalidInput(f"{where}: task file lacks the arrays {missing}")
+    final = validation.real_array(arrays[prefix + "final"], f"{where}: {prefix}final", (None,), kinds="iu")
+    initial = validation.real_array(arrays[prefix + "initial"], f"{where}: {prefix}initial", (None,), kinds="iu")
+    shape = (len(final), len(initial))
+    costs = validation.real_array(arrays[prefix + "costs"], f"{where}: {prefix}costs", shape)
+    log_weights = validation.real_array(arrays[prefix + "log_weights"], f"{where}: {prefix}log_weights", shape)
+    if len(final) == 0 or np.any(np.diff(final) <= 0) or final[0] < 0 or final[-1] >= model.n_components:
+        raise InvalidInput(f"{where}: {prefix}final must be ascending component indices in 0..{model.n_components - 1}")
+    if not np.array_equal(initial, skills[n + 1].model.initial_components):
+        raise InvalidInput(f"{where}: {prefix}initial {initial.tolist()} are not the initial components "
+                           f"{skills[n + 1].model.initial_components.tolist()} of skill {n + 1}")
+    if not np.all(np.isfinite(costs)):
+        raise InvalidInput(f"{where}: {prefix}costs hold non-finite values")
+    if np.any(np.isnan(log_weights)) or np.any(log_weights > 1e-9):
+        raise InvalidInput(f"{where}: {prefix}log_weights must be log-probabilities (<= 0, -inf where pruned)")
+    return Junction(final=final, initial=initial, costs=costs, log_weights=log_weights)

@@ -1,5 +1,7 @@
 """Condition models Γ_1, Γ_T, Γ_1T (docs/theory.md §7): frame sets, fitting, storage in skill files."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -131,11 +133,16 @@ def test_skill_files_carry_the_conditions(two_way, tmp_path):
     archive.write_archive(tmp_path / "bad.skill", "skill", 1, user_header, bad)
     with pytest.raises(InvalidModelFile, match=r"bad.skill: final\[\d+\]\['cap'\]: covariance is not symmetric positive"):
         ss.Skill.load(tmp_path / "bad.skill")
-    wrong = {**user_header, "conditions": {**user_header["conditions"],
-                                           "precondition": [[99, p] for _, p in user_header["conditions"]["precondition"]]}}
+    rows = user_header["conditions"]["precondition"]
+    wrong = {**user_header, "conditions": {**user_header["conditions"], "precondition": [[99 + k, p] for k, p in rows]}}
     archive.write_archive(tmp_path / "wrong.skill", "skill", 1, wrong, arrays)
-    with pytest.raises(InvalidModelFile, match="preconditions exist for components \\[99\\]"):
+    moved = sorted({99 + k for k, _ in rows})
+    with pytest.raises(InvalidModelFile, match=re.escape(f"preconditions exist for components {moved}")):
         ss.Skill.load(tmp_path / "wrong.skill")
+    twice = {**user_header, "conditions": {**user_header["conditions"], "precondition": [rows[0]] * len(rows)}}
+    archive.write_archive(tmp_path / "twice.skill", "skill", 1, twice, arrays)
+    with pytest.raises(InvalidModelFile, match=r"twice.skill: conditions.precondition\[1\]: the key .* appears twice"):
+        ss.Skill.load(tmp_path / "twice.skill")
     bare = ss.Skill(name="bare", model=skill.model)
     assert ss.Skill.load(bare.save(tmp_path / "bare.skill")).conditions is None
 

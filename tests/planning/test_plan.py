@@ -99,9 +99,10 @@ def test_tracking_options_reach_the_lqt(grasp):
     assert not np.array_equal(stiff.states, default.states)
 
 
-@pytest.mark.parametrize("horizon", [0, -3, 2.5, True])
+@pytest.mark.parametrize("horizon", [0, -3, 2.5, True, float("nan"), float("inf"), "abc", 10**9, 20_001])
 def test_bad_horizons_are_refused(grasp, horizon):
     skill, demos = grasp
     state = demos[0].state_at(0)
-    with pytest.raises(InvalidInput, match="horizon: expected a positive integer number of time steps"):
+    with pytest.raises(InvalidInput, match="horizon: expected a positive integer number of time steps, at most "
+                                           "MAX_HORIZON = 20000"):
         skill.plan(state, horizon=horizon)

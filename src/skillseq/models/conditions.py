@@ -29,6 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from skillseq import validation
 from skillseq.errors import InvalidInput
 from skillseq.geometry import frames as frame_ops
 from skillseq.state import GLOBAL_FRAME, RESERVED_FRAMES, ROBOT_FRAME, State
@@ -181,10 +182,12 @@ def _check_entry(entry: Gaussian, point_dim: int, where: str) -> None:
                            f"{mean.shape} and {covariance.shape}")
     if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(covariance))):
         raise InvalidInput(f"{where}: non-finite values")
+    coordinates = np.r_[mean[:3], mean[7:]]
+    if np.any(np.abs(coordinates) > validation.MAX_COORDINATE):
+        raise InvalidInput(f"{where}: the mean has coordinates beyond {validation.MAX_COORDINATE:g}")
     if abs(np.linalg.norm(mean[3:7]) - 1) > 1e-6:
         raise InvalidInput(f"{where}: the mean's quaternion is not a unit quaternion")
-    if not np.allclose(covariance, covariance.T, atol=1e-9) or np.linalg.eigvalsh(covariance)[0] <= 0:
-        raise InvalidInput(f"{where}: covariance is not symmetric positive definite")
+    gaussian.check_covariances(np.asarray(covariance, dtype=float), f"{where}: covariance")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -224,28 +227,45 @@ def conditions_to_record(conditions: ConditionModels, prefix: str = "conditions/
 def conditions_from_record(header: Mapping, arrays: Mapping[str, np.ndarray], where: str,
                            prefix: str = "conditions/") -> ConditionModels:
     """Rebuild Γ written by :func:`conditions_to_record`; raises :class:`InvalidInput` naming ``where``
-    when the record is incomplete or its tables disagree in length (entries are checked by
+    when the record is incomplete, a row key is not ``[component, name(s)]``, a key repeats, an array is
+    not a real float array of the table's shape or the tables disagree in length (entries are checked by
     :meth:`ConditionModels.check`)."""
+    header = validation.mapping(header, f"{where}: conditions record")
     precondition: dict[int, dict[str, Gaussian]] = {}
     final: dict[int, dict[str, Gaussian]] = {}
     effect: dict[int, dict[str, dict[str, Gaussian]]] = {}
-    try:
-        for name, point_dim in _TABLES:
-            keys = header[name]
-            means = np.asarray(arrays[f"{prefix}{name}/means"], dtype=float)
-            covariances = np.asarray(arrays[f"{prefix}{name}/covariances"], dtype=float)
-            if len(keys) != len(means) or len(keys) != len(covariances):
-                raise InvalidInput(f"{where}: condition table '{name}' lists {len(keys)} entries but holds "
-                                   f"{len(means)} means and {len(covariances)} covariances")
-            for key, mean, covariance in zip(keys, means, covariances):
-                entry = Gaussian(mean, covariance)
-                if name == "effect_objects":
-                    effect.setdefault(int(key[0]), {}).setdefault(str(key[1]), {})[str(key[2])] = entry
-                elif name == "effect_robot":
-                    effect.setdefault(int(key[0]), {}).setdefault(ROBOT_FRAME, {})[str(key[1])] = entry
-                else:
-                    (precondition if name == "precondition" else final).setdefault(int(key[0]), {})[str(key[1])] = entry
-    except (KeyError, TypeError, IndexError, ValueError) as exc:
-        raise InvalidInput(f"{where}: condition record is incomplete or malformed "
-                           f"({type(exc).__name__}: {exc})") from None
+    for name, point_dim in _TABLES:
+        missing = [key for key in (name, ) if key not in header]
+        missing += [key for key in (f"{prefix}{name}/means", f"{prefix}{name}/covariances") if key not in arrays]
+        if missing:
+            raise InvalidInput(f"{where}: condition record is incomplete (missing {missing})")
+        keys = header[name]
+        if not isinstance(keys, list):
+            raise InvalidInput(f"{where}: conditions.{name} must be a list of keys, got {type(keys).__name__}")
+        means = validation.real_array(arrays[f"{prefix}{name}/means"], f"{where}: {prefix}{name}/means",
+                                      (None, point_dim))
+        covariances = validation.real_array(arrays[f"{prefix}{name}/covariances"],
+                                            f"{where}: {prefix}{name}/covariances", (None, point_dim - 1, point_dim - 1))
+        if len(keys) != len(means) or len(keys) != len(covariances):
+            raise InvalidInput(f"{where}: condition table '{name}' lists {len(keys)} entries but holds "
+                               f"{len(means)} means and {len(covariances)} covariances")
+        n_names = 2 if name == "effect_objects" else 1
+        for row, (key, mean, covariance) in enumerate(zip(keys, means, covariances)):
+            here = f"{where}: conditions.{name}[{row}]"
+            if not isinstance(key, list) or len(key) != 1 + n_names:
+                raise InvalidInput(f"{here}: expected [component{', entity' if n_names == 2 else ''}, frame]")
+            k = validation.integer(key[0], f"{here}: component", 0, validation.MAX_INDEX)
+            labels = [validation.text(label, f"{here}: name", empty=False) for label in key[1:]]
+            entry = Gaussian(mean, covariance)
+            if name == "effect_objects":
+                if labels[0] == ROBOT_FRAME:
+                    raise InvalidInput(f"{here}: the robot's effect belongs in effect_robot")
+                table = effect.setdefault(k, {}).setdefault(labels[0], {})
+            elif name == "effect_robot":
+                table = effect.setdefault(k, {}).setdefault(ROBOT_FRAME, {})
+            else:
+                table = (precondition if name == "precondition" else final).setdefault(k, {})
+            if labels[-1] in table:
+                raise InvalidInput(f"{here}: the key {key} appears twice")
+            table[labels[-1]] = entry
     return ConditionModels(precondition=precondition, final=final, effect=effect)

@@ -21,11 +21,14 @@ from skillseq import validation
 from skillseq.errors import InvalidInput, NotEnoughData
 from skillseq.models import hmm
 from skillseq.models.initialization import FEATURE_SCALINGS, kbins_labels, kmeans_labels, sample_features
-from skillseq.models.tphsmm import TPHSMM, Provenance
+from skillseq.models.tphsmm import MIN_DURATION_STD, TPHSMM, Provenance
 from skillseq.stats import gaussian
 
 DEFAULT_MIN_DURATION_STD = 2.0
 """σ_min in time steps: σ_D = sqrt(var(D) + σ_min²) (docs/theory.md §6.5)."""
+
+MAX_ITERATIONS = 100_000
+"""Largest ``max_iterations`` of EM accepted."""
 
 
 TRANSITION_FLOOR = 1e-8
@@ -76,14 +79,17 @@ class LearningOptions:
     feature_scaling: str = "column"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "max_iterations", validation.positive_integer(self.max_iterations, "max_iterations"))
-        object.__setattr__(self, "tol", validation.positive_number(self.tol, "tol", allow_zero=True))
-        object.__setattr__(self, "regularization", validation.positive_vector(self.regularization, "regularization", 7))
-        object.__setattr__(self, "min_duration_std",
-                           validation.positive_number(self.min_duration_std, "min_duration_std", allow_zero=True))
-        if self.feature_scaling not in FEATURE_SCALINGS:
+        validation.integer(self.max_iterations, "max_iterations", 1, MAX_ITERATIONS)
+        validation.real(self.tol, "tol", 0.0)
+        regularization = validation.as_array(self.regularization, "regularization", (7,), ndim=1)
+        floor = gaussian.COVARIANCE_EIGENVALUE_RANGE[0]
+        if np.any(regularization < floor):
+            raise InvalidInput(f"regularization: expected 7 variance floors >= {floor:g} (a model with a singular "
+                               f"covariance could not be saved and loaded), got {regularization.tolist()}")
+        object.__setattr__(self, "regularization", regularization)
+        validation.real(self.min_duration_std, "min_duration_std (steps)", MIN_DURATION_STD, validation.MAX_HORIZON)
+        if not isinstance(self.feature_scaling, str) or self.feature_scaling not in FEATURE_SCALINGS:
             raise InvalidInput(f"feature_scaling: expected one of {list(FEATURE_SCALINGS)}, got {self.feature_scaling!r}")
-
 
 def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_components: int, *, seed: int = 0,
                  branches: int = 1, options: LearningOptions = LearningOptions(), skill_name: str = "",
@@ -98,7 +104,17 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         branches: number of skill instances B; 1 selects k-bins, more select k-means++.
         options: EM's limits, the variance floors and the initialization's feature scaling.
         on_iteration: called with (iteration, log-likelihood) after each E-step (progress display).
+    Raises:
+        InvalidInput: an option of the wrong type or out of range, naming it.
+        NotEnoughData: fewer samples than components.
     """
+    n_components = validation.integer(n_components, "n_components", 1)
+    seed = validation.seed(seed)
+    branches = validation.integer(branches, f"branches (1..n_components={n_components})", 1, n_components)
+    if not isinstance(options, LearningOptions):
+        raise InvalidInput(f"options: expected a LearningOptions, got {type(options).__name__}")
+    if on_iteration is not None and not callable(on_iteration):
+        raise InvalidInput(f"on_iteration: expected a callable or None, got {type(on_iteration).__name__}")
     max_iterations, tol, regularization = options.max_iterations, options.tol, options.regularization
     min_duration_std, feature_scaling = options.min_duration_std, options.feature_scaling
     lengths = np.array([len(points) for points in local_points])

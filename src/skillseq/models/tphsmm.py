@@ -30,6 +30,7 @@ from functools import cached_property
 
 import numpy as np
 
+from skillseq import validation
 from skillseq.errors import InvalidInput, UnknownFrame
 from skillseq.geometry.frames import IDENTITY_POSE, tangent_jacobian
 from skillseq.models.durations import duration_log_pmf
@@ -188,30 +189,81 @@ def model_to_record(model: TPHSMM, prefix: str = "model/") -> tuple[dict, dict[s
     return header, {prefix + name: getattr(model, name) for name in MODEL_ARRAYS}
 
 
+MIN_DURATION_STD = 1e-3
+"""Smallest duration standard deviation accepted from a file, in steps (learning floors it at 2)."""
+
+_MAX_PARENTS = 1_000
+
+
 def model_from_record(header: Mapping, arrays: Mapping[str, np.ndarray], where: str, prefix: str = "model/") -> TPHSMM:
     """Rebuild and check a model written by :func:`model_to_record`.
 
+    Every header field is checked for type and range and every array for dtype (real floats; integer
+    ``factor_frames``) and shape before the model is built; then :func:`check_model` checks the content.
     Raises :class:`InvalidInput` naming ``where`` and the field when the content is not a valid TP-HSMM
     (shapes, probabilities outside [0, 1] or rows summing to more than 1, non-finite or non-SPD
     covariances, non-unit quaternions); file readers turn it into ``InvalidModelFile``.
     """
-    try:
-        provenance = tuple(Provenance(int(p[0]), str(p[1]), int(p[2]), tuple(int(i) for i in p[3]))
-                           for p in header["provenance"])
-        fields = {name: np.asarray(arrays[prefix + name]) for name in MODEL_ARRAYS}
-        model = TPHSMM(frames=tuple(str(f) for f in header["frames"]), mean_length=int(header["mean_length"]),
-                       provenance=provenance, **fields)
-    except (KeyError, TypeError, IndexError, ValueError) as exc:
-        raise InvalidInput(f"{where}: model record is incomplete or malformed ({type(exc).__name__}: {exc})") from None
+    header = validation.mapping(header, f"{where}: model record")
+    missing = [name for name in ("frames", "mean_length", "provenance") if name not in header]
+    missing += [prefix + name for name in MODEL_ARRAYS if prefix + name not in arrays]
+    if missing:
+        raise InvalidInput(f"{where}: model record is incomplete (missing {missing})")
+    frames = validation.names(header["frames"], f"{where}: model.frames", noun="a frame")
+    if not frames:
+        raise InvalidInput(f"{where}: model.frames is empty")
+    mean_length = validation.integer(header["mean_length"], f"{where}: model.mean_length (steps)", 1,
+                                     validation.MAX_HORIZON)
+    init = validation.real_array(arrays[prefix + "init"], f"{where}: {prefix}init", (None,))
+    k = len(init)
+    if k == 0:
+        raise InvalidInput(f"{where}: {prefix}init is empty (a model needs at least one component)")
+    factor_frames = validation.real_array(arrays[prefix + "factor_frames"], f"{where}: {prefix}factor_frames",
+                                          (k, None), kinds="iu")
+    f = factor_frames.shape[1]
+    shapes = {"factor_means": (k, f, 8), "factor_covariances": (k, f, 7, 7), "trans": (k, k), "exit": (k,),
+              "duration_mean": (k,), "duration_std": (k,)}
+    fields = {name: validation.real_array(arrays[prefix + name], f"{where}: {prefix}{name}", shape)
+              for name, shape in shapes.items()}
+    if np.any(factor_frames < -1) or np.any(factor_frames >= len(frames)):
+        raise InvalidInput(f"{where}: {prefix}factor_frames holds indices outside -1..{len(frames) - 1}")
+    provenance = _provenance(header["provenance"], k, f"{where}: model.provenance")
+    model = TPHSMM(frames=frames, mean_length=mean_length, provenance=provenance, init=init,
+                   factor_frames=factor_frames, **fields)
     check_model(model, where)
     return model
 
 
+def _provenance(records: object, k: int, where: str) -> tuple[Provenance, ...]:
+    if not isinstance(records, list) or len(records) != k:
+        raise InvalidInput(f"{where}: expected a list of {k} records (one per component), got "
+                           f"{len(records) if isinstance(records, list) else type(records).__name__}")
+    provenance = []
+    for index, record in enumerate(records):
+        here = f"{where}[{index}]"
+        if not isinstance(record, list) or len(record) != 4 or not isinstance(record[3], list) \
+                or len(record[3]) > _MAX_PARENTS:
+            raise InvalidInput(f"{here}: expected [position, skill, component, [parents]]")
+        provenance.append(Provenance(validation.integer(record[0], f"{here}: position", 0, k),
+                                     validation.text(record[1], f"{here}: skill"),
+                                     validation.integer(record[2], f"{here}: component", 0, validation.MAX_INDEX),
+                                     tuple(validation.integer(i, f"{here}: parent", 0, k - 1) for i in record[3])))
+    return tuple(provenance)
+
+
 def check_model(model: TPHSMM, where: str) -> None:
-    """Raise :class:`InvalidInput` naming ``where`` if the parameters are not a valid TP-HSMM."""
+    """Raise :class:`InvalidInput` naming ``where`` if the parameters are not a valid TP-HSMM: finite,
+    probabilities in [0, 1] with ``init`` summing to 1 and every row of ``trans`` plus ``exit`` to at most
+    1, zero diagonal, durations in steps (mean in 1..MAX_HORIZON, std in [MIN_DURATION_STD, MAX_HORIZON]),
+    factor means with positions within MAX_COORDINATE and unit quaternions, symmetric covariances with
+    eigenvalues in :data:`skillseq.stats.gaussian.COVARIANCE_EIGENVALUE_RANGE`."""
     for name in ("init", "trans", "exit", "duration_mean", "duration_std", "factor_means", "factor_covariances"):
         if not np.all(np.isfinite(getattr(model, name))):
             raise InvalidInput(f"{where}: {name} holds non-finite values")
+    if len(set(model.frames)) != len(model.frames):
+        raise InvalidInput(f"{where}: frames {list(model.frames)} name a frame twice")
+    if not 1 <= model.mean_length <= validation.MAX_HORIZON:
+        raise InvalidInput(f"{where}: mean_length {model.mean_length} is outside 1..{validation.MAX_HORIZON} steps")
     for name in ("init", "trans", "exit"):
         values = getattr(model, name)
         if np.any(values < 0) or np.any(values > 1 + 1e-9):
@@ -224,13 +276,17 @@ def check_model(model: TPHSMM, where: str) -> None:
                            f"{outgoing.max():.6g} > 1")
     if np.any(np.diag(model.trans) != 0):
         raise InvalidInput(f"{where}: trans has self-transitions (the HSMM diagonal must be 0)")
-    if np.any(model.duration_std <= 0):
-        raise InvalidInput(f"{where}: duration_std must be positive")
+    if np.any(model.duration_mean < 1) or np.any(model.duration_mean > validation.MAX_HORIZON):
+        raise InvalidInput(f"{where}: duration_mean must be in 1..{validation.MAX_HORIZON} steps, got "
+                           f"{model.duration_mean.min():.6g}..{model.duration_mean.max():.6g}")
+    if np.any(model.duration_std < MIN_DURATION_STD) or np.any(model.duration_std > validation.MAX_HORIZON):
+        raise InvalidInput(f"{where}: duration_std must be in [{MIN_DURATION_STD:g}, {validation.MAX_HORIZON}] "
+                           f"steps, got {model.duration_std.min():.6g}..{model.duration_std.max():.6g}")
     mask = model.factor_mask
+    if np.any(np.abs(model.factor_means[mask][:, [0, 1, 2, 7]]) > validation.MAX_COORDINATE):
+        raise InvalidInput(f"{where}: factor_means hold coordinates beyond {validation.MAX_COORDINATE:g}")
     norms = np.linalg.norm(model.factor_means[..., 3:7], axis=-1)
     if np.any(np.abs(norms[mask] - 1) > 1e-6):
         raise InvalidInput(f"{where}: factor_means hold non-unit quaternions")
-    covariances = model.factor_covariances[mask]
-    if not np.allclose(covariances, np.swapaxes(covariances, -1, -2), atol=1e-9) or \
-            np.any(np.linalg.eigvalsh(covariances)[:, 0] <= 0):
-        raise InvalidInput(f"{where}: factor_covariances are not symmetric positive definite")
+    gaussian.check_covariances(model.factor_covariances[mask], f"{where}: factor_covariances")
+

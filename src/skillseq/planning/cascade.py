@@ -31,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from skillseq import validation
 from skillseq.errors import InvalidInput, UnknownFrame
 from skillseq.geometry.frames import IDENTITY_POSE
 from skillseq.models.conditions import ConditionModels, FrameGaussians, Gaussian
@@ -72,16 +73,30 @@ class CascadeOptions:
     anchors: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.temperature) and self.temperature > 0):
-            raise InvalidInput(f"temperature: must be a positive number, got {self.temperature!r}")
-        if self.divergence not in DIVERGENCES:
+        object.__setattr__(self, "temperature", validation.real(self.temperature, "temperature", 0.0, open_low=True))
+        if not isinstance(self.divergence, str) or self.divergence not in DIVERGENCES:
             raise InvalidInput(f"divergence: must be one of {list(DIVERGENCES)}, got {self.divergence!r}")
-        if self.transition_weighting not in TRANSITION_WEIGHTINGS:
+        if not isinstance(self.transition_weighting, str) or self.transition_weighting not in TRANSITION_WEIGHTINGS:
             raise InvalidInput(f"transition_weighting: must be one of {list(TRANSITION_WEIGHTINGS)}, "
                                f"got {self.transition_weighting!r}")
-        if not 0.0 <= self.prune_below <= 1.0:
-            raise InvalidInput(f"prune_below: must be in [0, 1], got {self.prune_below!r}")
-        object.__setattr__(self, "anchors", dict(self.anchors))
+        object.__setattr__(self, "prune_below", validation.real(self.prune_below, "prune_below", 0.0, 1.0))
+        anchors = validation.mapping(self.anchors, "anchors")
+        for entity, frame in anchors.items():
+            validation.text(entity, "anchors: entity", empty=False)
+            validation.text(frame, f"anchors[{entity!r}]", empty=False)
+        object.__setattr__(self, "anchors", dict(anchors))
+
+    @classmethod
+    def from_record(cls, record: object, where: str) -> CascadeOptions:
+        """Options from :meth:`to_record`'s form; raises :class:`InvalidInput` naming ``where`` and the field."""
+        record = validation.mapping(record, where)
+        fields = ("temperature", "divergence", "transition_weighting", "prune_below", "anchors")
+        if sorted(record) != sorted(fields):
+            raise InvalidInput(f"{where}: expected the fields {list(fields)}, got {sorted(record)}")
+        try:
+            return cls(**record)
+        except InvalidInput as exc:
+            raise InvalidInput(f"{where}: {exc}") from None
 
     def to_record(self) -> dict:
         """JSON-able form (for task files)."""

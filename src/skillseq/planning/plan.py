@@ -160,7 +160,8 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
         InfeasibleHorizon: no path of T steps exists.
         InvalidInput: a bad ``current``.
     """
-    horizon = model.mean_length if horizon is None else horizon
+    horizon = model.mean_length if horizon is None else validation.horizon(horizon)
+    restrict_final = validation.flag(restrict_final, "restrict_final")
     means, covariances = model_gaussians(model, frame_poses)
     rows, values = observed_log_emission(means, covariances, start, goal, horizon)
     prepared = _prepared(model)

@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from skillseq.errors import SimError
+from skillseq import validation
+from skillseq.errors import InvalidInput, SimError
 from skillseq.geometry import frames, quaternion
 from skillseq.sim import skills as sk
 from skillseq.sim.cell import Cell
@@ -384,6 +385,10 @@ def generate_demonstrations(skill: str, count: int, seed: int, out_dir: str | Pa
 
     if skill not in sk.SKILLS:
         raise SimError(f"skill must be one of {sorted(sk.SKILLS)}, got {skill!r}")
+    seed = validation.seed(seed)
+    count = validation.integer(count, "count", 1)
+    if out_dir is not None and Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise InvalidInput(f"out_dir: {out_dir} exists and is not a directory")
     instances = instances or sk.SKILLS[skill]
     demonstrator = ScriptedDemonstrator()
     seeds = demonstration_seeds(seed, count * max_attempts_factor)

@@ -15,7 +15,7 @@ import warnings
 
 import numpy as np
 
-from skillseq.errors import NumericalError
+from skillseq.errors import InvalidInput, NumericalError
 from skillseq.geometry import frames, manifold, quaternion
 from skillseq.geometry.manifold import ORIENTATION, POSITION
 
@@ -24,6 +24,10 @@ TRAJECTORY_REGULARIZATION = np.array([1e-6] * 3 + [1e-5] * 3 + [1e-6])
 
 CONDITION_REGULARIZATION = np.array([1e-4] * 3 + [1e-3] * 3 + [1e-4])
 """Default per-coordinate variance floor of condition models (few samples each)."""
+
+COVARIANCE_EIGENVALUE_RANGE = (1e-12, 1e12)
+"""Eigenvalues every stored covariance must lie within: positive definite and far from float64 overflow
+(learning floors them at 1e-6, condition models at 1e-4)."""
 
 _LOG_2PI = np.log(2.0 * np.pi)
 
@@ -219,3 +223,18 @@ def seen_from(base: np.ndarray, mean: np.ndarray, covariance: np.ndarray) -> tup
     """
     gamma = manifold.transport(mean, base)
     return manifold.log(base, mean), gamma @ covariance @ np.swapaxes(gamma, -1, -2)
+
+
+def check_covariances(covariances: np.ndarray, where: str) -> None:
+    """Raise :class:`InvalidInput` unless every ``(..., n, n)`` matrix is symmetric with eigenvalues in
+    :data:`COVARIANCE_EIGENVALUE_RANGE` (float64 expected)."""
+    if covariances.size == 0:
+        return
+    low, high = COVARIANCE_EIGENVALUE_RANGE
+    if not np.allclose(covariances, np.swapaxes(covariances, -1, -2), atol=1e-9):
+        raise InvalidInput(f"{where} is not symmetric positive definite (not symmetric)")
+    eigenvalues = np.linalg.eigvalsh(covariances)
+    if np.any(eigenvalues[..., 0] < low) or np.any(eigenvalues[..., -1] > high):
+        raise InvalidInput(f"{where} is not symmetric positive definite within the limits (eigenvalues "
+                           f"{eigenvalues.min():.3g}..{eigenvalues.max():.3g}, accepted {low:g}..{high:g})")
+
