@@ -231,7 +231,7 @@ class Task:
         ``where`` and what is missing or inconsistent."""
         try:
             header = validation.mapping(header, f"{where}: task record")
-            missing = [name for name in ("name", "dt", "options", "skills", "model", "conditions") if name not in header]
+            missing = [name for name in ("name", "dt", "options", "skills", "model") if name not in header]
             if missing:
                 raise InvalidInput(f"{where}: task file lacks the field {missing[0]!r}")
             records = header["skills"]
