@@ -524,7 +524,7 @@ def worker(format_name: str, memory_gib: float, cpu_seconds: int) -> None:
                 loaded = ss.Skill.load(path)
                 check_skill(loaded)
                 try:
-                    poses = loaded.reproduce(state).poses
+                    poses = loaded.reproduce(state).states
                     require(np.all(np.isfinite(poses)), "non-finite reproduction")
                 except SkillseqError:
                     pass

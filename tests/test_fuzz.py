@@ -54,4 +54,4 @@ def test_the_oracle_refuses_what_the_format_forbids(fuzz, tmp_path):
     fuzz.check_demos(demos, seeds["demos"])
     with pytest.raises(fuzz.Invalid, match="2 demonstrations from 3 arrays"):
         fuzz.check_demos(demos[:2], seeds["demos"])
-    assert np.isfinite(skill.reproduce(fuzz.usage_state()[0]).poses).all()
+    assert np.isfinite(skill.reproduce(fuzz.usage_state()[0]).states).all()
