@@ -4,7 +4,8 @@ The robot is a point with an orientation and a gripper that follows every refere
 When the gripper closes (its opening drops below :data:`CLOSED_BELOW`), every graspable object whose
 origin is within :data:`GRASP_RADIUS` of the tool is held: it keeps its pose relative to the tool until
 the gripper opens again. Disturbances (e.g. someone moving an object between two skills) are callbacks
-run after the n-th call of :meth:`KinematicEnvironment.track`.
+run after the n-th call of :meth:`KinematicEnvironment.track`; pushes (an object moved while a skill runs)
+are callbacks run after the n-th reference sample followed, counted over the whole execution.
 """
 
 from __future__ import annotations
@@ -31,29 +32,41 @@ class KinematicEnvironment:
         state: the initial system state.
         graspable: names of the objects the gripper can hold.
         disturbances: ``{n: callback(env)}`` run right after the n-th ``track`` call (1-based).
+        pushes: ``{n: callback(env)}`` run right after the n-th reference sample followed (1-based, over all
+            ``track`` calls).
     """
 
     def __init__(self, state: State, graspable: Sequence[str] = ("cap",),
-                 disturbances: Mapping[int, Callable[[KinematicEnvironment], None]] | None = None) -> None:
+                 disturbances: Mapping[int, Callable[[KinematicEnvironment], None]] | None = None,
+                 pushes: Mapping[int, Callable[[KinematicEnvironment], None]] | None = None) -> None:
         self.robot = state.robot.copy()
         self.objects = {name: pose.copy() for name, pose in state.objects.items()}
         self.graspable = tuple(graspable)
         self.disturbances = dict(disturbances or {})
         self.held: dict[str, np.ndarray] = {}     # object pose relative to the tool
+        self.pushes = dict(pushes or {})
         self.n_tracked = 0
         self.n_observed = 0
+        self.n_samples = 0
 
     def observe(self) -> State:
         """The exact current system state."""
         self.n_observed += 1
         return State(self.robot, self.objects)
 
-    def track(self, reference: Reference) -> TrackResult:
-        """Follow every reference pose exactly; held objects move rigidly with the tool."""
-        achieved = np.empty_like(reference.states)
-        for t, pose in enumerate(reference.states):
+    def track(self, reference: Reference, until: int | None = None) -> TrackResult:
+        """Follow the reference states exactly (the first ``until`` of them, default all); held objects move
+        rigidly with the tool."""
+        count = len(reference.states) if until is None else until
+        if not 1 <= count <= len(reference.states):
+            raise ValueError(f"until: expected 1..{len(reference.states)}, got {until!r}")
+        achieved = np.empty((count, reference.states.shape[1]))
+        for t, pose in enumerate(reference.states[:count]):
             self._step(pose)
             achieved[t] = self.robot
+            self.n_samples += 1
+            if self.n_samples in self.pushes:
+                self.pushes[self.n_samples](self)
         self.n_tracked += 1
         if self.n_tracked in self.disturbances:
             self.disturbances[self.n_tracked](self)

@@ -122,3 +122,78 @@ def test_an_environment_reporting_the_wrong_number_of_states_is_named(task):
     state = pp.random_situation(np.random.default_rng(26))
     with pytest.raises(InvalidInput, match="Short.track: reported .* robot states for a reference of"):
         ss.execute(task, Short(state), pp.place_goal(state.objects["plate"], pp.INSTANCES["top"]))
+
+
+# ---------------------------------------------------------------------------------------------------
+# closed loop: re-observe and re-plan while a skill runs
+
+PUSH = np.array([0.0, 0.07, 0.0])      # beyond GRASP_RADIUS: a grasp at the old place misses the cap
+
+
+def _pushed_cap(task, state, fraction):
+    """Pushes of the cap after ``fraction`` of the planned grasp (the robot still approaching)."""
+    plan = task.plan(state, pp.place_goal(state.objects["plate"], pp.INSTANCES["top"]))
+    sample = int(fraction * plan.segments[0].n_steps)
+    return {sample: lambda env: env.move("cap", PUSH)}
+
+
+def _max_step(states):
+    return float(np.max(np.linalg.norm(np.diff(states[:, :3], axis=0), axis=1)))
+
+
+def test_closed_loop_grasps_a_cap_pushed_during_the_approach_and_between_skill_observation_does_not(task):
+    state = pp.random_situation(np.random.default_rng(27))
+    goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["top"])
+    closed = KinematicEnvironment(state, pushes=_pushed_cap(task, state, 0.3))
+    result = ss.execute(task, closed, goal, replan=ss.ReplanOptions(hz=10))
+    assert _placement_error(closed) < PLACED
+    grasp = result.steps[0]
+    assert grasp.cycles and all(cycle.latency < 1.0 for cycle in grasp.cycles)
+    assert [c.moved for c in grasp.cycles if c.moved] == [("cap",)]       # followed once, then frozen
+    # the reference continues without a jump at every hand-over, and the extra 7 cm are travelled smoothly
+    undisturbed = ss.execute(task, KinematicEnvironment(state), goal)
+    for step, calm in zip(result.steps, undisturbed.steps):
+        assert all(cycle.jump < 1e-12 for cycle in step.cycles)
+        assert _max_step(step.reference.states) < 3 * _max_step(calm.reference.states) + 1e-3
+    assert closed.n_samples == sum(len(step.reference.states) for step in result.steps)
+    assert len(result.steps[0].result.states) == len(grasp.reference.states) == len(grasp.means)
+    # the paper's Alg. 2 (re-observation between skills only) closes the gripper where the cap was
+    between = KinematicEnvironment(state, pushes=_pushed_cap(task, state, 0.3))
+    ss.execute(task, between, goal)
+    assert _placement_error(between) > 0.05 and between.n_tracked == 2
+
+
+def test_closed_loop_in_a_calm_world_does_what_alg_2_does(task):
+    state = pp.random_situation(np.random.default_rng(28))
+    goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["side"])
+    env = KinematicEnvironment(state)
+    result = ss.execute(task, env, goal, replan=ss.ReplanOptions(hz=5))
+    assert _placement_error(env) < PLACED
+    period = ss.ReplanOptions(hz=5).period(task.dt)
+    assert period == 10
+    for step in result.steps:
+        assert len(step.cycles) == (len(step.reference.states) - 1) // period
+        assert all(cycle.moved == () for cycle in step.cycles)
+        assert [cycle.sample for cycle in step.cycles] == [period * (i + 1) for i in range(len(step.cycles))]
+    assert env.n_tracked == sum(len(step.cycles) + 1 for step in result.steps)
+    # the default is the paper's Alg. 2: one track call per skill; replanning from the reference's own
+    # state over the same Gaussians continues the same motion (Bellman), so both place the cap alike
+    default = KinematicEnvironment(state)
+    alg2 = ss.execute(task, default, goal)
+    assert default.n_tracked == 2
+    assert np.linalg.norm(env.objects["cap"][:3] - default.objects["cap"][:3]) < 1e-4
+    for step, reference in zip(result.steps, alg2.steps):
+        np.testing.assert_allclose(step.reference.states[:, :3], reference.reference.states[:, :3], atol=1e-3)
+
+
+def test_replan_options_are_checked(task):
+    state = pp.random_situation(np.random.default_rng(29))
+    goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["top"])
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InvalidInput, match="^hz: "):
+            ss.ReplanOptions(hz=bad)
+    with pytest.raises(InvalidInput, match="replan: expected a skillseq.execution.ReplanOptions"):
+        ss.execute(task, KinematicEnvironment(state), goal, replan=10)
+    with pytest.raises(InvalidInput, match="replan: .*reobserve=True"):
+        ss.execute(task, KinematicEnvironment(state), goal, reobserve=False, replan=ss.ReplanOptions(hz=10))
+    assert ss.ReplanOptions(hz=1000).period(0.02) == 1

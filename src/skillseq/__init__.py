@@ -16,7 +16,8 @@ sees only the first and last observation, and a Riemannian linear quadratic trac
 
 from skillseq import errors, geometry, planning, stats
 from skillseq.demonstration import Demonstration, load_demonstrations, save_demonstrations
-from skillseq.execution import Environment, ExecutionResult, Reference, SkillExecution, TrackResult, execute
+from skillseq.execution import (Environment, ExecutionResult, Reference, ReplanOptions, SkillExecution, TrackResult,
+                                execute)
 from skillseq.goal import Goal, ObjectGoal
 from skillseq.models.learning import LearningOptions
 from skillseq.models.tphsmm import TPHSMM
@@ -30,7 +31,7 @@ from skillseq.task import Plan, SkillSegment, Task
 __version__ = "0.1.0"
 
 __all__ = ["CascadeOptions", "Candidate", "Demonstration", "Environment", "ExecutionResult", "GLOBAL_FRAME", "Goal",
-           "LearningOptions", "ObjectGoal", "Plan", "ROBOT_FRAME", "Reference", "Reproduction", "Selection",
+           "LearningOptions", "ObjectGoal", "Plan", "ROBOT_FRAME", "Reference", "ReplanOptions", "Reproduction", "Selection",
            "SelectionOptions", "Skill", "SkillExecution", "SkillLibrary", "SkillSegment", "State", "TPHSMM", "Task",
            "TrackResult", "TrackingOptions", "errors", "execute", "geometry", "load_demonstrations", "planning",
            "save_demonstrations", "select_sequence", "stats"]

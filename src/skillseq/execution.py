@@ -17,6 +17,14 @@ comparison. Optionally (not in the paper, off by default), when an observation m
 components of the next skill by more than ``replan_threshold`` metres from where the plan predicted
 them, the remaining skills are composed and planned again from that observation.
 
+Closed loop (not in the paper, whose framework re-observes between skills only; ``replan=ReplanOptions(hz)``):
+while a skill runs, the environment tracks the reference only up to the next re-observation
+(``env.track(reference, until=n)``); then the world is observed, the frames of objects that moved follow
+their observation, and the rest of the task is planned again from inside the current component
+(:meth:`Task.replan`), the current skill's remainder re-evaluated in its own model and tracked by an LQT that
+starts at the reference's current sample and velocity, warm-started with the old remainder, so the new
+reference continues the old one without a jump (docs/realtime.md).
+
 This module only uses the library's lower layers; simulators (``skillseq.sim``) and real robots
 implement :class:`Environment`.
 """
@@ -32,9 +40,11 @@ import numpy as np
 
 from skillseq import validation
 from skillseq.errors import InfeasibleHorizon, InvalidInput
+from skillseq.geometry import frames as frame_ops
 from skillseq.geometry import manifold
 from skillseq.planning import lqt
 from skillseq.planning.lqt import TrackingOptions
+from skillseq.planning.plan import model_gaussians
 from skillseq.skill import Skill
 from skillseq.state import State
 from skillseq.task import Plan, SkillSegment, Task
@@ -80,9 +90,61 @@ class Environment(Protocol):
         """The current system state: robot state and the world poses of the objects."""
         ...
 
-    def track(self, reference: Reference) -> TrackResult:
-        """Track ``reference`` until its end and report the robot states reached."""
+    def track(self, reference: Reference, until: int | None = None) -> TrackResult:
+        """Track ``reference`` and report the robot states reached at its sample instants.
+
+        ``until=None``: to its end (``T`` states). ``until=n < T`` (closed-loop execution only): follow the
+        first ``n`` intervals and return ``n`` states (instants ``0 … n−1``) with the robot on its way to
+        sample ``n``, where the next reference, which starts with that sample, takes over.
+        """
         ...
+
+
+@dataclass(frozen=True)
+class ReplanOptions:
+    """Closed-loop execution: re-observe and re-plan while a skill runs (see the module docstring).
+
+    Attributes:
+        hz: re-observations per second while a skill runs (> 0); every ``max(1, round(1 / (hz·dt)))``
+            samples.
+        threshold: metres; an object's frame follows its observation only when the observation is farther
+            than this from the frame in use (perception noise below it does not move the plan).
+        near: metres; once the measured tool position has come this close to an object's frame during a
+            skill, the object may be in the hand and its frame stays put until the skill ends; so does the
+            frame of an object that moved with the tool since the previous observation (carried).
+    """
+
+    hz: float
+    threshold: float = 0.02
+    near: float = 0.05
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hz", validation.positive_number(self.hz, "hz"))
+        object.__setattr__(self, "threshold", validation.positive_number(self.threshold, "threshold", allow_zero=True))
+        object.__setattr__(self, "near", validation.positive_number(self.near, "near", allow_zero=True))
+
+    def period(self, dt: float) -> int:
+        """Samples between two re-observations for a sampling period ``dt``."""
+        return max(1, int(round(1.0 / (self.hz * dt))))
+
+
+@dataclass(frozen=True)
+class ReplanCycle:
+    """One re-observation inside a skill.
+
+    Attributes:
+        sample: the skill's sample at which the world was observed (the new reference starts there).
+        latency: seconds from the observation to the new reference (planning, Gaussians, LQT).
+        moved: objects whose frames followed their observation in this cycle.
+        horizon: the steps planned (rest of the current skill and the later ones).
+        jump: metres between the old and the new reference at ``sample`` (0 by construction).
+    """
+
+    sample: int
+    latency: float
+    moved: tuple[str, ...]
+    horizon: int
+    jump: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,6 +164,9 @@ class SkillExecution:
         result: what the environment reported.
         position_error, orientation_error: ``(n,)`` metres and radians between reference and reached states.
         timings: seconds spent in ``observe``, ``replan``, ``gaussians``, ``lqt`` and ``track``.
+        cycles: the re-observations inside the skill (closed loop only); then ``reference`` and ``result``
+            are the samples actually followed and reached, ``means``, ``covariances`` those tracked, and
+            ``segment``, ``tracking`` those of the skill's first reference.
     """
 
     position: int
@@ -118,6 +183,7 @@ class SkillExecution:
     position_error: np.ndarray
     orientation_error: np.ndarray
     timings: Mapping[str, float]
+    cycles: tuple[ReplanCycle, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,7 +212,7 @@ class ExecutionResult:
 
 def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, horizon: int | None = None,
             reobserve: bool = True, replan_threshold: float | None = None, restrict_final: bool = True,
-            tracking: TrackingOptions = TrackingOptions()) -> ExecutionResult:
+            tracking: TrackingOptions = TrackingOptions(), replan: ReplanOptions | None = None) -> ExecutionResult:
     """Run Alg. 2: plan once over the composed model, then per skill re-observe, re-evaluate, track (docs/theory.md §14).
 
     Args:
@@ -163,6 +229,9 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         restrict_final: passed to the planner (end in a final component).
         tracking: the LQT's weights and limits (:class:`skillseq.planning.lqt.TrackingOptions`); ``dt`` is
             the skill's.
+        replan: :class:`ReplanOptions` for closed-loop execution (re-observe and re-plan while a skill
+            runs; ``env.track`` must accept ``until``). None (default): re-observe between skills only, the
+            paper's Alg. 2.
     Returns:
         :class:`ExecutionResult`.
     Raises:
@@ -172,6 +241,9 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
     if replan_threshold is not None and (not reobserve or not replan_threshold > 0):
         raise InvalidInput(f"replan_threshold: needs reobserve=True and a positive distance in metres, got "
                            f"{replan_threshold!r} with reobserve={reobserve}")
+    if replan is not None and (not isinstance(replan, ReplanOptions) or not reobserve):
+        raise InvalidInput(f"replan: expected a skillseq.execution.ReplanOptions with reobserve=True, got "
+                           f"{type(replan).__name__} with reobserve={reobserve}")
     clock = time.perf_counter()
     state = env.observe()
     observed_at = time.perf_counter()
@@ -184,6 +256,7 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
 
     current, offset = plan, 0                 # the plan in force covers skills offset..N−1
     replans, steps = [], []
+    suffixes: dict[int, Task] = {0: task}     # composed suffixes for replanning inside a skill
     believed = state.robot                    # where the robot should be: the end of the last reference
     for position, skill in enumerate(task.skills):
         step_timings = {}
@@ -217,23 +290,143 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         reference = Reference(states=solution.states, velocities=solution.velocities, dt=skill.dt, skill=skill.name,
                               position=position)
         tic = time.perf_counter()
-        result = env.track(reference)
+        cycles: tuple[ReplanCycle, ...] = ()
+        if replan is None:
+            result = env.track(reference)
+            reached = _reached(env, result, reference.states.shape[0], skill.name)
+            followed, tracked_means, tracked_covariances = reference, means, covariances
+        else:
+            loop = _ClosedLoop(task, env, position, skill, state, goal, restrict_final, tracking, replan, suffixes)
+            followed, result, tracked_means, tracked_covariances, cycles, replanned_plan = loop.run(
+                reference, segment, means, covariances, _later_steps(current, offset, position))
+            reached = result.states
+            if replanned_plan is not None:
+                current, offset = replanned_plan, position
         step_timings["track"] = time.perf_counter() - tic
-        reached = validation.robot_states(result.states, f"{type(env).__name__}.track(...).states", ndim=2)
-        if reached.shape != reference.states.shape:
-            raise InvalidInput(f"{type(env).__name__}.track: reported {reached.shape[0]} robot states for a reference "
-                               f"of {reference.states.shape[0]} samples (skill '{skill.name}')")
-        believed = reference.states[-1]
+        believed = followed.states[-1]
         steps.append(SkillExecution(
-            position=position, skill=skill.name, state=state, segment=segment, means=means, covariances=covariances,
-            deviation=deviation, replanned=replanned, reference=reference, tracking=solution, result=result,
-            position_error=np.linalg.norm(reached[:, :3] - reference.states[:, :3], axis=1),
-            orientation_error=manifold.orientation_angle(reached[:, :7], reference.states[:, :7]),
-            timings=step_timings))
+            position=position, skill=skill.name, state=state, segment=segment, means=tracked_means,
+            covariances=tracked_covariances, deviation=deviation, replanned=replanned, reference=followed,
+            tracking=solution, result=result,
+            position_error=np.linalg.norm(reached[:, :3] - followed.states[:, :3], axis=1),
+            orientation_error=manifold.orientation_angle(reached[:, :7], followed.states[:, :7]),
+            timings=step_timings, cycles=cycles))
     final_state = env.observe()
     timings["total"] = time.perf_counter() - clock
     return ExecutionResult(plan=plan, steps=tuple(steps), replans=tuple(replans), final_state=final_state,
                            timings=timings)
+
+
+def _reached(env: Environment, result: TrackResult, n_samples: int, skill: str) -> np.ndarray:
+    """The states an environment reports, checked: ``(n_samples, 8)``."""
+    reached = validation.robot_states(result.states, f"{type(env).__name__}.track(...).states", ndim=2)
+    if reached.shape[0] != n_samples:
+        raise InvalidInput(f"{type(env).__name__}.track: reported {reached.shape[0]} robot states for a reference "
+                           f"of {n_samples} samples (skill '{skill}')")
+    return reached
+
+
+def _later_steps(plan: Plan, offset: int, position: int) -> int:
+    """Steps the plan in force gives the skills after ``position``."""
+    return sum(s.n_steps for s in plan.segments[position - offset + 1:])
+
+
+class _ClosedLoop:
+    """One skill executed in closed loop (see the module docstring and :class:`ReplanOptions`)."""
+
+    def __init__(self, task: Task, env: Environment, position: int, skill: Skill, state: State,
+                 goal: np.ndarray | None, restrict_final: bool, tracking: TrackingOptions, options: ReplanOptions,
+                 suffixes: dict[int, Task]) -> None:
+        self.task, self.env, self.position, self.skill = task, env, position, skill
+        self.goal, self.restrict_final, self.tracking, self.options = goal, restrict_final, tracking, options
+        if position not in suffixes:
+            suffixes[position] = task.suffix(position)
+        self.suffix = suffixes[position]
+        self.skill_start = state.robot              # the robot frame "r" of the skill stays its start
+        self.frames = dict(state.objects)           # object frames in use
+        self.frozen: set[str] = set()
+        self.last = state                           # the previous observation
+
+    def run(self, reference: Reference, segment: SkillSegment, means: np.ndarray, covariances: np.ndarray,
+            later: int) -> tuple[Reference, TrackResult, np.ndarray, np.ndarray, tuple[ReplanCycle, ...], Plan | None]:
+        """Track ``reference`` chunk by chunk, replanning at every re-observation; returns the followed
+        reference, the reached states, the Gaussians tracked, the cycles and the last plan made (or None)."""
+        period = self.options.period(reference.dt)
+        planned = segment.original                  # components of the samples still to come
+        history: list[int] = []                     # components of the samples followed
+        parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        infos, cycles, plan = [], [], None
+        while True:
+            n_samples = reference.states.shape[0]
+            until = None if n_samples <= period else period
+            result = self.env.track(reference) if until is None else self.env.track(reference, until=until)
+            count = n_samples if until is None else until
+            reached = _reached(self.env, result, count, self.skill.name)
+            parts.append((reference.states[:count], reference.velocities[:count], reached, means[:count],
+                          covariances[:count]))
+            infos.append(result.info)
+            history.extend(int(k) for k in planned[:count])
+            if until is None:
+                break
+            self._freeze_near(reached)
+            observed = self.env.observe()
+            tic = time.perf_counter()
+            moved = self._follow(observed)
+            component = int(planned[count])
+            elapsed = 0
+            while elapsed < len(history) and history[-1 - elapsed] == component:
+                elapsed += 1
+            frames = State(robot=self.skill_start, objects=self.frames)
+            horizon = (n_samples - count) + later
+            plan = self.suffix.replan(frames, observed.robot, self.goal, horizon, (component, elapsed),
+                                      self.restrict_final)
+            rest = plan.segments[0]
+            all_means, all_covariances = model_gaussians(self.skill.model, frames.frame_poses(self.skill.frames))
+            means, covariances = all_means[rest.original], all_covariances[rest.original]
+            start, velocity = reference.states[count], reference.velocities[count]
+            warm = reference.states[count:]
+            warm = warm[np.minimum(np.arange(rest.n_steps), len(warm) - 1)]
+            solution = lqt.track(means, covariances, start, velocity, dt=reference.dt, options=self.tracking,
+                                 warm_start=warm)
+            new = Reference(states=solution.states, velocities=solution.velocities, dt=reference.dt,
+                            skill=reference.skill, position=reference.position)
+            cycles.append(ReplanCycle(sample=len(history), latency=time.perf_counter() - tic, moved=moved,
+                                      horizon=horizon,
+                                      jump=float(np.linalg.norm(new.states[0, :3] - reference.states[count, :3]))))
+            reference, planned, later = new, rest.original, horizon - rest.n_steps
+        states, velocities, reached, means, covariances = (np.concatenate(column) for column in zip(*parts))
+        followed = Reference(states=states, velocities=velocities, dt=reference.dt, skill=reference.skill,
+                             position=reference.position)
+        info = dict(infos[-1])
+        info["chunks"] = infos
+        return followed, TrackResult(states=reached, info=info), means, covariances, tuple(cycles), plan
+
+    def _freeze_near(self, reached: np.ndarray) -> None:
+        """Objects the tool has come near may be in the hand: their frames stop following observations."""
+        for name, pose in self.frames.items():
+            if np.min(np.linalg.norm(reached[:, :3] - pose[:3], axis=1)) < self.options.near:
+                self.frozen.add(name)
+
+    def _follow(self, observed: State) -> tuple[str, ...]:
+        """Move the frames of objects observed farther than the threshold from them, unless they moved with
+        the tool since the last observation (carried: frozen for the rest of the skill); returns their names."""
+        moved = []
+        for name, pose in observed.objects.items():
+            if name not in self.frames or name in self.frozen:
+                continue
+            pose = np.array(pose, dtype=float)
+            if np.linalg.norm(pose[:3] - self.frames[name][:3]) <= self.options.threshold:
+                continue
+            last = self.last.objects.get(name, pose)
+            carried = np.linalg.norm(frame_ops.to_local(observed.robot[:7], pose)[:3]
+                                     - frame_ops.to_local(self.last.robot[:7], last)[:3]) <= self.options.threshold
+            if carried:
+                self.frozen.add(name)
+            else:
+                self.frames[name] = pose
+                moved.append(name)
+        self.last = observed
+        return tuple(moved)
 
 
 def _own_gaussians(skill: Skill, state: State, segment: SkillSegment) -> tuple[np.ndarray, np.ndarray]:

@@ -194,6 +194,25 @@ class Task:
                     log_likelihood=result.log_likelihood, means=result.means, covariances=result.covariances,
                     state=state, goal=None if goal is None else np.array(goal, dtype=float))
 
+    def replan(self, frames: State, robot: np.ndarray, goal: np.ndarray | None, horizon: int,
+               current: tuple[int, int], restrict_final: bool = True) -> Plan:
+        """s* from inside the first skill: the robot has spent ``current[1]`` steps in its component
+        ``current[0]`` (docs/realtime.md). The frames are the entities of ``frames`` (the robot frame
+        ``"r"`` of ``frames.robot``, the skill's start), ``robot`` the observed state ξ_1 now.
+
+        Returns:
+            :class:`Plan` over the ``horizon`` remaining steps, ``state`` = ``frames.with_robot(robot)``.
+        """
+        try:
+            result = plan_components(self.model, frames.frame_poses(self.model.frames), robot, goal, horizon,
+                                     restrict_final, current=current)
+        except InfeasibleHorizon as exc:
+            raise InfeasibleHorizon(infeasibility_message(self.model, self.junctions, self.names, self.options, horizon,
+                                                          str(exc))) from None
+        return Plan(path=result.path, segments=self._split(result.path), component_segments=result.segments,
+                    log_likelihood=result.log_likelihood, means=result.means, covariances=result.covariances,
+                    state=frames.with_robot(robot), goal=None if goal is None else np.array(goal, dtype=float))
+
     def _split(self, path: np.ndarray) -> tuple[SkillSegment, ...]:
         """Cut s* where the provenance position changes; skills must own contiguous pieces, in task order
         (all of them unless the path was allowed to end early, ``restrict_final=False``)."""

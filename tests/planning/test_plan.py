@@ -106,3 +106,38 @@ def test_bad_horizons_are_refused(grasp, horizon):
     with pytest.raises(InvalidInput, match="horizon: expected a positive integer number of time steps, at most "
                                            "MAX_HORIZON = 20000"):
         skill.plan(state, horizon=horizon)
+
+
+def test_replanning_from_inside_a_segment(grasp):
+    """``current=(k, e)``: s* starts in k with the remaining duration p_k(e + d) / P(d_k > e). With e = 0
+    that is the plan of the model whose only initial component is k; with e > 0 the score is eq. (3) with
+    that remaining duration for the first segment."""
+    import dataclasses
+    skill, demos = grasp
+    state = demos[2].state_at(0)
+    world = state.frame_poses(skill.frames)
+    means, covariances = skill.model.global_gaussians(world)
+    goal = demos[2].robot[-1]
+    full = plan_components(skill.model, world, state.robot, goal)
+    k, elapsed = full.segments[1].component, 3
+    horizon = full.horizon - full.segments[1].start - elapsed
+    init = np.zeros(skill.model.n_components)
+    init[k] = 1.0
+    entered_only = dataclasses.replace(skill.model, init=init)
+    fresh = plan_components(skill.model, world, state.robot, goal, horizon, current=(k, 0))
+    expected = plan_components(entered_only, world, state.robot, goal, horizon)
+    np.testing.assert_array_equal(fresh.path, expected.path)
+    assert fresh.log_likelihood == pytest.approx(expected.log_likelihood, rel=1e-12)
+    inside = plan_components(skill.model, world, state.robot, goal, horizon, current=(k, elapsed))
+    assert inside.path[0] == k and inside.horizon == horizon
+    log_pmf = skill.model.duration_log_pmf(horizon + elapsed)[k]
+    first = inside.segments[0].stop
+    residual = log_pmf[elapsed + first - 1] - np.logaddexp.reduce(log_pmf[elapsed:])
+    rest = _score(entered_only, means, covariances, inside.path, state.robot, goal)
+    # _score charges the first segment its full pmf at its own length; swap in the remaining duration
+    rest -= entered_only.duration_log_pmf(horizon)[k, first - 1]
+    assert inside.log_likelihood == pytest.approx(rest + residual, rel=1e-10)
+    with pytest.raises(InvalidInput, match="^current: "):
+        plan_components(skill.model, world, state.robot, goal, horizon, current=(skill.model.n_components, 0))
+    with pytest.raises(InvalidInput, match="^current: "):
+        plan_components(skill.model, world, state.robot, goal, horizon, current=(k, -1))

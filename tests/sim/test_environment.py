@@ -92,3 +92,22 @@ def test_bad_requests_to_the_cell_raise_sim_errors():
         skills.grasp_geometry("sideways")
     with pytest.raises(SimError, match="unknown skill"):
         predicates.skill_succeeded(None, "fly", "x", {})
+
+
+def test_tracking_until_a_sample_and_then_the_rest_is_tracking_the_whole():
+    """Closed-loop execution hands over at a sample: tracking samples 0..n and then a reference starting at
+    sample n reaches the same states as one call (same interpolation, same feed-forward)."""
+    whole = SimEnvironment(seed=0, position_noise=0.0, orientation_noise=0.0)
+    split = SimEnvironment(seed=0, position_noise=0.0, orientation_noise=0.0)
+    poses = np.repeat(whole.cell.robot_state()[None], 20, axis=0)
+    poses[:, 0] += 0.04 * np.sin(np.linspace(0.0, np.pi / 2, 20))
+    poses[:, 2] += np.linspace(0.0, 0.03, 20)
+    one = whole.track(poses)
+    first = split.track(poses, until=7)
+    assert first.states.shape == (7, 8) and first.info["errors"].shape == (7,)
+    rest = split.track(poses[7:])
+    np.testing.assert_allclose(np.concatenate([first.states, rest.states]), one.states, atol=1e-6)
+    here = np.repeat(split.cell.robot_state()[None], 20, axis=0)
+    for bad in (0, 21, 2.5, True):
+        with pytest.raises(ValueError, match="until: expected an integer in 1..20"):
+            split.track(here, until=bad)

@@ -165,10 +165,13 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
     means, covariances = model_gaussians(model, frame_poses)
     rows, values = observed_log_emission(means, covariances, start, goal, horizon)
     prepared = _prepared(model)
-    graph, durations = prepared.graph, _duration_table(model, prepared, horizon)
-    if current is not None:
+    if current is None:
+        graph, durations = prepared.graph, _duration_table(model, prepared, horizon)
+    else:
         component = _entry_component(current, model.n_components)
-        graph, durations = _entered(graph, durations, component, current[1])
+        # the table must reach e + T so that the remaining duration can fill the horizon
+        durations = _duration_table(model, prepared, horizon + int(current[1]))
+        graph, durations = _entered(prepared.graph, durations, component, int(current[1]))
         values = np.concatenate([values, values[:, component:component + 1]], axis=1)
     result = viterbi_observed(graph, durations, horizon, rows, values, restrict_final)
     path = result.path

@@ -167,13 +167,15 @@ def reference_twists(reference: np.ndarray, dt: float) -> np.ndarray:
 
 
 def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt: float = REFERENCE_DT,
-          hook: StepHook | None = None, settle: float = 0.0) -> TrackLog:
+          hook: StepHook | None = None, settle: float = 0.0, until: int | None = None) -> TrackLog:
     """Track ``reference`` (T, 8) = [x, y, z, qw, qx, qy, qz, width] sampled every ``dt`` s.
 
     Between samples k and k+1 the desired pose is interpolated at every physics step; the state is
     recorded at each sample instant (the first record is the state before moving). After the last
     sample the controller holds it for ``settle`` more seconds. ``hook(cell)`` runs after every
-    physics step (video recording). Returns a :class:`TrackLog`.
+    physics step (video recording). ``until=n`` stops after the interval from sample n − 1 to sample n
+    (n records, instants 0 … n − 1, no settling; the log's reference is the first n samples): the robot is
+    then on its way to sample n, where the next reference takes over. Returns a :class:`TrackLog`.
     """
     reference = np.asarray(reference, dtype=float)
     reference = reference.copy()
@@ -197,7 +199,7 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
         errors.append(float(np.linalg.norm(reference[k, :3] - state[:3])))
 
     fractions = np.arange(1, steps_per_sample + 1) / steps_per_sample
-    for k in range(len(reference)):
+    for k in range(len(reference) if until is None else until):
         record(k)
         last = k == len(reference) - 1
         a = reference[k]
@@ -218,7 +220,8 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
             mujoco.mj_step(m, d)
             if hook is not None:
                 hook(cell)
-    return TrackLog(np.array(robot), {"cap": np.array(cap), "peg": np.array(peg)}, reference, np.array(errors), dt,
+    followed = reference if until is None else reference[:until]
+    return TrackLog(np.array(robot), {"cap": np.array(cap), "peg": np.array(peg)}, followed, np.array(errors), dt,
                     contacts={"cap": np.array(cap_contacts), "peg": np.array(peg_contacts)},
                     final_robot=cell.robot_state())
 

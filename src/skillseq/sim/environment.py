@@ -71,14 +71,18 @@ class SimEnvironment:
         """The cap's state and defect flag, as the inspection station reports them."""
         return self.perception.inspect_cap()
 
-    def track(self, reference: Reference | np.ndarray, dt: float = REFERENCE_DT, settle: float = 0.0) -> TrackResult:
-        """Follow ``reference`` with the impedance controller until its end (then hold it ``settle`` s).
+    def track(self, reference: Reference | np.ndarray, dt: float = REFERENCE_DT, settle: float = 0.0,
+              until: int | None = None) -> TrackResult:
+        """Follow ``reference`` with the impedance controller until its end (then hold it ``settle`` s), or
+        only its first ``until`` intervals (closed-loop execution; no settling).
 
         Args:
             reference: a :class:`skillseq.execution.Reference` (its ``states`` (T, 8) and ``dt`` are used) or a
                 bare array (T, 8) of robot states sampled every ``dt`` s.
             dt: sampling period of a bare array (ignored for a ``Reference``).
             settle: seconds to hold the last sample after the reference (not recorded in ``states``).
+            until: return after the interval to sample ``until`` (1 ≤ until < T) with ``until`` states, the
+                robot on its way to that sample (:func:`skillseq.sim.controller.track`).
         Returns:
             ``TrackResult`` with ``states`` (T, 8) the measured robot states at the reference instants (the
             first is the state before moving) and ``info``: ``objects`` {'cap', 'peg'}: (T, 7) true object
@@ -100,7 +104,10 @@ class SimEnvironment:
         jump = float(np.linalg.norm(states[0, :3] - self.cell.tcp_pose()[:3]))
         if jump > MAX_START_JUMP:
             raise SimError(f"reference starts {jump * 100:.1f} cm from the TCP (limit {MAX_START_JUMP * 100:.0f} cm)")
-        log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle)
+        if until is not None and (isinstance(until, bool) or not isinstance(until, (int, np.integer))
+                                  or not 1 <= until <= len(states)):
+            raise SimError(f"until: expected an integer in 1..{len(states)}, got {until!r}")
+        log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle, until=until)
         info = {"objects": log.objects, "errors": log.errors, "max_error": float(log.errors.max()),
                 "contacts": log.contacts, "final_robot": log.final_robot, "dt": dt}
         return TrackResult(states=log.robot, info=info)
