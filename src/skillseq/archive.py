@@ -37,14 +37,14 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
 from skillseq import strictjson, validation
 from skillseq.errors import InvalidInput, InvalidModelFile
 
-__all__ = ["FORMAT", "HEADER_ENTRY", "RESERVED_KEYS", "ReadLimits", "DEFAULT_LIMITS", "read_limits",
+__all__ = ["Archived", "FORMAT", "HEADER_ENTRY", "RESERVED_KEYS", "ReadLimits", "DEFAULT_LIMITS", "read_limits",
            "current_limits", "write_archive", "read_archive"]
 
 FORMAT = "skillseq"
@@ -629,3 +629,30 @@ def _read_npy(path: Path, container: zipfile.ZipFile, info: zipfile.ZipInfo, nam
         raise InvalidModelFile(f"{path}: corrupt entry {info.filename!r} ({type(exc).__name__}: {exc})") from None
     order = "F" if fortran_order and len(shape) > 1 else "C"
     return np.frombuffer(buffer, dtype=dtype).reshape(shape, order=order)
+
+
+# --------------------------------------------------------------------------------------------------
+# objects stored as archives
+
+
+class Archived:
+    """``save``/``load`` for a class whose objects are one archive each (skills, tasks).
+
+    The class names its ``FILE_KIND`` and ``FILE_VERSION`` and provides ``to_record() -> (header, arrays)``
+    and ``from_record(header, arrays, where)``, which checks what it reads and raises
+    :class:`InvalidModelFile` naming ``where``.
+    """
+
+    FILE_KIND: ClassVar[str]
+    FILE_VERSION: ClassVar[int]
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the file atomically: a skillseq archive of the class's kind (docs/file-formats.md), no pickle."""
+        return write_archive(path, self.FILE_KIND, self.FILE_VERSION, *self.to_record())  # type: ignore[attr-defined]
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]):
+        """Read a file of the class's kind; corrupt, truncated, foreign, newer or inconsistent files raise
+        :class:`InvalidModelFile` naming the file and the problem."""
+        header, arrays = read_archive(path, cls.FILE_KIND, cls.FILE_VERSION)
+        return cls.from_record(header, arrays, f"{path}")  # type: ignore[attr-defined]

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -60,10 +59,14 @@ class Reproduction:
 
 
 @dataclass(frozen=True, eq=False)
-class Skill:
+class Skill(archive.Archived):
     """A learned skill: name, TP-HSMM Θ, sampling period, the options it was learned with and its condition
     models Γ (precondition, final condition, effect; docs/theory.md §7), which sequencing needs (None for a
-    skill built from a bare model)."""
+    skill built from a bare model). ``save(path)`` and ``Skill.load(path)`` write and read skill files
+    (:class:`skillseq.archive.Archived` over :meth:`to_record` and :meth:`from_record`)."""
+
+    FILE_KIND = FILE_KIND
+    FILE_VERSION = FILE_VERSION
 
     name: str
     model: TPHSMM
@@ -196,17 +199,6 @@ class Skill:
         except InvalidInput as exc:
             raise InvalidModelFile(str(exc)) from None
 
-    def save(self, path: str | Path) -> Path:
-        """Write the skill file (skillseq archive of kind ``"skill"``; atomic, no pickle)."""
-        path = Path(path)
-        archive.write_archive(path, FILE_KIND, FILE_VERSION, *self.to_record())
-        return path
-
-    @classmethod
-    def load(cls, path: str | Path) -> Skill:
-        """Read a skill file; corrupt, truncated, foreign or newer files raise :class:`InvalidModelFile`."""
-        header, arrays = archive.read_archive(path, FILE_KIND, FILE_VERSION)
-        return cls.from_record(header, arrays, f"{path}")
 
 
 def _checked_demonstrations(demonstrations: object) -> tuple[Demonstration, ...]:

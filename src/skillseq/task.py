@@ -21,7 +21,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -98,7 +97,7 @@ class Plan:
 
 
 @dataclass(frozen=True, eq=False)
-class Task:
+class Task(archive.Archived):
     """A skill sequence and its composed model (see the module docstring).
 
     Attributes:
@@ -108,7 +107,13 @@ class Task:
             effects of the last, re-expressed in the task's initial frames).
         junctions: eq. (4) at each of the ``len(skills) − 1`` cascade steps.
         options: how the skills were joined.
+
+    ``save(path)`` and ``Task.load(path)`` write and read task files (:class:`skillseq.archive.Archived` over
+    :meth:`to_record` and :meth:`from_record`).
     """
+
+    FILE_KIND = FILE_KIND
+    FILE_VERSION = FILE_VERSION
 
     skills: tuple[Skill, ...]
     model: TPHSMM
@@ -275,17 +280,6 @@ class Task:
         return cls(skills=skills, model=composed.model, conditions=composed.conditions, junctions=junctions,
                    options=options)
 
-    def save(self, path: str | Path) -> Path:
-        """Write the task file (skillseq archive of kind ``"task"``; atomic, no pickle; see :meth:`to_record`)."""
-        path = Path(path)
-        archive.write_archive(path, FILE_KIND, FILE_VERSION, *self.to_record())
-        return path
-
-    @classmethod
-    def load(cls, path: str | Path) -> Task:
-        """Read a task file; corrupt, truncated, foreign, newer or inconsistent files raise :class:`InvalidModelFile`."""
-        header, arrays = archive.read_archive(path, FILE_KIND, FILE_VERSION)
-        return cls.from_record(header, arrays, f"{path}")
 
 
 def _check_skills(skills: tuple[Skill, ...]) -> None:

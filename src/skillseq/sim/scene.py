@@ -276,21 +276,19 @@ def _add_fixtures(spec: mujoco.MjSpec, layout: CellLayout) -> None:
         _box(wb, f"container_{name}", [cx + dx, cy + dy, ch / 2], half, tan)
 
 
+def _add_texture(spec: mujoco.MjSpec, name: str, kind: int, builtin: int, rgb1: list[float], rgb2: list[float],
+                 size: int) -> None:
+    texture = spec.add_texture()
+    texture.name, texture.type, texture.builtin = name, kind, builtin
+    texture.rgb1, texture.rgb2 = rgb1, rgb2
+    texture.width = texture.height = size
+
+
 def _add_visuals(spec: mujoco.MjSpec) -> None:
-    tex = spec.add_texture()
-    tex.name = "floor"
-    tex.type = mujoco.mjtTexture.mjTEXTURE_2D
-    tex.builtin = mujoco.mjtBuiltin.mjBUILTIN_CHECKER
-    tex.rgb1 = [0.62, 0.62, 0.60]
-    tex.rgb2 = [0.55, 0.55, 0.53]
-    tex.width = tex.height = 512
-    sky = spec.add_texture()
-    sky.name = "sky"
-    sky.type = mujoco.mjtTexture.mjTEXTURE_SKYBOX
-    sky.builtin = mujoco.mjtBuiltin.mjBUILTIN_GRADIENT
-    sky.rgb1 = [0.85, 0.88, 0.92]
-    sky.rgb2 = [0.45, 0.5, 0.58]
-    sky.width = sky.height = 256
+    _add_texture(spec, "floor", mujoco.mjtTexture.mjTEXTURE_2D, mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+                 [0.62, 0.62, 0.60], [0.55, 0.55, 0.53], 512)
+    _add_texture(spec, "sky", mujoco.mjtTexture.mjTEXTURE_SKYBOX, mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                 [0.85, 0.88, 0.92], [0.45, 0.5, 0.58], 256)
     mat = spec.add_material()
     mat.name = "floor"
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor"
