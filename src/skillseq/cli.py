@@ -20,6 +20,9 @@ Every command prints one line ``skillseq: error: ...`` and exits with status 2 o
 never a traceback. When a robot refuses or aborts a command (reflex, lost connection) it prints the same line
 and exits with status 1. An internal failure (a bug) prints one line ``skillseq: internal error: ...`` and
 exits with status 1; ``SKILLSEQ_DEBUG=1`` shows its traceback. An interrupt (Ctrl-C) exits with status 130.
+
+Why one file of more than 400 lines: it is one argparse tree and one handler per command, each a few lines
+over the library; reading the commands' options side by side is the point of it.
 """
 
 from __future__ import annotations

@@ -44,12 +44,9 @@ def sample_features(local_points: Sequence[np.ndarray], scaling: str = "column")
 
     [decision] Why "block" exists: per column, an entry that barely varies (a rotation entry of a hand that
     keeps its orientation up to a few degrees between demonstrations) weighs as much as a whole motion, and
-    with several frames the phase is one column among 12P + 2. On the simulated re_orient skill (frames
-    {cap, r, g}, 18 demonstrations, K = 12, B = 2) k-means then clusters demonstrations by such small
-    offsets instead of by phase, and EM ends with 2–3 long components per demonstration in parallel; with
-    "block" each demonstration decodes to a 5–6 component chain. The default stays "column": on the
-    synthetic top/side approaches (one frame, random starts) "block" lets the two branches share their
-    start component, as in the paper's Fig. 3, which tests/models/test_learning.py rules out.
+    with several frames the phase is one column among 12P + 2, so k-means may cluster by small offsets
+    instead of by phase. Why "column" stays the default, and what each does on the simulated skills:
+    docs/decisions.md ("Learning").
     """
     if scaling not in FEATURE_SCALINGS:
         raise InvalidInput(f"feature_scaling: expected one of {FEATURE_SCALINGS}, got {scaling!r}")

@@ -26,9 +26,7 @@ from skillseq import validation
 from skillseq.errors import InfeasibleHorizon, InvalidInput
 
 #: ψ_t uses the edge list unless the graph is both large and dense (more edges than this many and more
-#: than a third of K²); then the dense (K, K) max is faster. Measured with numpy 2.4 on one core
-#: (bench/planning.py and random graphs): edge list 3.3 vs dense 4.1 ms at K = 3 (complete graph),
-#: 32 vs 334 ms at K = 492 with 488 edges, but 58 vs 25 ms at K = 256 (complete graph, T = 200).
+#: than a third of K²); then the dense (K, K) max is faster (measurements: docs/decisions.md).
 EDGE_LIST_MIN_EDGES = 64 * 64
 
 

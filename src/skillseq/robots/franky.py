@@ -338,8 +338,8 @@ class FrankyEnvironment:
         """Follow ``reference`` (poses ``(T, 8)`` every ``dt`` s) to its end with the configured controller.
 
         Returns:
-            ``TrackResult`` with ``poses (T, 8)``: the robot states measured when the robot's clock reached
-            each reference instant (``poses[0]`` just before moving), and ``info``: ``errors (T,)`` position
+            ``TrackResult`` with ``states (T, 8)``: the robot states measured when the robot's clock reached
+            each reference instant (``states[0]`` just before moving), and ``info``: ``errors (T,)`` position
             errors ‖p_ref − p‖ in m, ``orientation_errors (T,)`` rad, ``max_error``, ``final_robot (8,)`` the
             state once the motion has ended, ``final_error`` its distance (m) to the last reference position,
             ``duration`` seconds of robot time, ``controller``, ``gripper`` (list of ``(sample, command,
