@@ -37,7 +37,7 @@ def test_a_skill_file_is_not_a_demonstration_file(tmp_path):
 
 
 def test_static_object_pose_is_broadcast():
-    demo = ss.Demonstration(robot=np.tile([0, 0, 0, 1, 0, 0, 0, 0.04], (5, 1)), objects={"cap": [1, 2, 3, 1, 0, 0, 0]})
+    demo = ss.Demonstration(robot=np.tile([0, 0, 0, 1, 0, 0, 0, 0.04], (5, 1)), objects={"cap": [1, 2, 3, 1, 0, 0, 0]}, dt=0.02)
     assert demo.objects["cap"].shape == (5, 7)
     np.testing.assert_array_equal(demo.frame_pose("cap", -1), [1, 2, 3, 1, 0, 0, 0])
     np.testing.assert_array_equal(demo.frame_pose("r", 0), [0, 0, 0, 1, 0, 0, 0])
@@ -46,7 +46,7 @@ def test_static_object_pose_is_broadcast():
 
 def test_slightly_off_quaternions_are_renormalized():
     robot = np.tile([0, 0, 0, 1.0005, 0, 0, 0, 0.04], (4, 1))
-    demo = ss.Demonstration(robot=robot)
+    demo = ss.Demonstration(robot=robot, dt=0.02)
     np.testing.assert_allclose(np.linalg.norm(demo.robot[:, 3:7], axis=1), 1.0, atol=1e-15)
 
 
@@ -61,7 +61,7 @@ def test_slightly_off_quaternions_are_renormalized():
 ])
 def test_bad_demonstrations_are_named(robot, objects, message):
     with pytest.raises(InvalidDemonstration, match=message):
-        ss.Demonstration(robot=robot, objects=objects)
+        ss.Demonstration(robot=robot, objects=objects, dt=0.02)
 
 
 def test_bad_dt_is_refused():

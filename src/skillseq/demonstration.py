@@ -17,13 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from skillseq import archive, validation
+from skillseq import archive, plausibility, validation
 from skillseq.errors import InvalidDemonstration, InvalidModelFile
 from skillseq.state import RESERVED_FRAMES, State, entity_pose
 
 FILE_KIND = "demonstrations"
 FILE_VERSION = 1
 FILE_SUFFIX = ".demos"
+
+DEFAULT_DT = 0.02
+"""Sampling period (s) assumed, with a warning, when a :class:`Demonstration` is built without ``dt``."""
 
 
 @dataclass(frozen=True)
@@ -33,13 +36,15 @@ class Demonstration:
     Attributes:
         robot: ``(T, 8)`` end-effector states in the world frame.
         objects: ``{name: (T, 7)}`` world poses of the objects over time.
-        dt: sampling period in seconds (the paper records at 50 Hz, dt = 0.02).
+        dt: sampling period in seconds. Give it: when omitted, :data:`DEFAULT_DT` (0.02 s, the paper's 50 Hz)
+            is used with a :class:`~skillseq.errors.SkillseqWarning`, since a wrong ``dt`` silently rescales
+            every duration and speed (20 s recorded at 10 Hz would become 4 s).
         label: optional name of the skill instance (e.g. ``"top"``), used for plots and reports only.
     """
 
     robot: np.ndarray
     objects: Mapping[str, np.ndarray] = field(default_factory=dict)
-    dt: float = 0.02
+    dt: float | None = None
     label: str | None = None
 
     def __post_init__(self) -> None:
@@ -60,9 +65,19 @@ class Demonstration:
             if len(poses) != len(robot):
                 raise InvalidDemonstration(f"{where}: has {len(poses)} samples but robot has {len(robot)}")
             checked[name] = poses
-        dt = validation.period(self.dt, "demonstration.dt", InvalidDemonstration)
+        dt = self.dt
+        if dt is None:
+            dt = DEFAULT_DT
+            plausibility.warn(f"demonstration.dt: not given; assuming {DEFAULT_DT} s (50 Hz). Pass the "
+                              "recording's sampling period, e.g. Demonstration(robot, objects, dt=0.1)", stacklevel=2)
+        dt = validation.period(dt, "demonstration.dt", InvalidDemonstration)
         if self.label is not None:
             validation.text(self.label, "demonstration.label", InvalidDemonstration)
+        where = f"demonstration{'' if self.label is None else ' ' + repr(self.label)}"
+        plausibility.check_gripper(robot[:, 7], f"{where}: robot", stacklevel=3)
+        plausibility.check_quaternion_order(robot[:, 3:7], f"{where}: robot", stacklevel=3)
+        for name, poses in checked.items():
+            plausibility.check_quaternion_order(poses[:, 3:7], f"{where}: objects['{name}']", stacklevel=3)
         object.__setattr__(self, "robot", robot)
         object.__setattr__(self, "objects", checked)
         object.__setattr__(self, "dt", dt)

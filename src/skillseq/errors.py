@@ -64,3 +64,12 @@ class MotionError(RobotError):
 
 class GripperError(RobotError):
     """A gripper command failed (e.g. a libfranka ``CommandException`` of the gripper)."""
+
+
+class SkillseqWarning(UserWarning):
+    """A likely mistake that skillseq accepts but reports through :mod:`warnings`: implausible units (a
+    gripper opening above 0.2 m, a reproduction faster than the Panda can move), the default sampling period
+    used without being given, quaternions that look like ``(x, y, z, w)``, more components than the data
+    supports, a command the simulated cell clamps. Silence one with
+    ``warnings.filterwarnings("ignore", category=skillseq.errors.SkillseqWarning)``, or turn them into errors
+    with ``"error"``."""

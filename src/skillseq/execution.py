@@ -38,7 +38,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from skillseq import validation
+from skillseq import plausibility, validation
 from skillseq.errors import InfeasibleHorizon, InvalidInput
 from skillseq.geometry import frames as frame_ops
 from skillseq.geometry import manifold
@@ -289,6 +289,8 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         step_timings["lqt"] = time.perf_counter() - tic
         reference = Reference(states=solution.states, velocities=solution.velocities, dt=skill.dt, skill=skill.name,
                               position=position)
+        plausibility.check_speeds(reference.states, skill.dt, f"skill {position} '{skill.name}': reference",
+                                  stacklevel=2)
         tic = time.perf_counter()
         cycles: tuple[ReplanCycle, ...] = ()
         if replan is None:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from skillseq import archive, validation
+from skillseq import archive, plausibility, validation
 from skillseq.demonstration import Demonstration
 from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile, UnknownFrame
 from skillseq.geometry import frames as frame_ops
@@ -56,6 +56,12 @@ class Reproduction:
     covariances: np.ndarray
     log_likelihood: float
     tracking: lqt.LQTResult
+
+    def __repr__(self) -> str:
+        start, end = self.states[0, :3], self.states[-1, :3]
+        return (f"Reproduction({len(self.components)} steps, {len(self.segments)} segments over components "
+                f"{[int(segment[0]) for segment in self.segments]}, log_likelihood={self.log_likelihood:.2f}, "
+                f"from {np.round(start, 3).tolist()} to {np.round(end, 3).tolist()} m)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,6 +123,8 @@ class Skill(archive.Archived):
             if abs(demo.dt - dt) > 1e-12:
                 raise InvalidDemonstration(f"demonstration {index}: dt = {demo.dt} differs from demonstration 0 "
                                            f"(dt = {dt}); resample them to one rate")
+        plausibility.check_components(n_components, sum(demo.n_samples for demo in demonstrations),
+                                      f"skill '{name}'", stacklevel=2)
         local_points = [local_trajectories(demo, frames) for demo in demonstrations]
         training = learn_tphsmm(local_points, frames, n_components, seed=seed, branches=branches, skill_name=name,
                                 options=options, on_iteration=on_iteration)
@@ -138,6 +146,68 @@ class Skill(archive.Archived):
         with every observation), with the frames taken at its first sample."""
         state = demonstration.state_at(0)
         return decode_components(self.model, state.frame_poses(self.frames), demonstration.robot).path
+
+    def score(self, demonstrations: Sequence[Demonstration]) -> float:
+        """Mean log-likelihood per sample of (held-out) demonstrations, in nats: ``Σ_m log p(ξ^m, s*_m | Θ) / Σ_m T_m``.
+
+        Each demonstration is seen with the frames at its first sample (eq. (1)) and scored by its best
+        component sequence s*_m (the fully observed HSMM Viterbi of eq. (3), durations included: the
+        Viterbi approximation of the HSMM likelihood, docs/theory.md). Higher is better; compare skills
+        (different K or frames) on demonstrations none of them was learned from.
+
+        Raises:
+            InvalidDemonstration: no demonstrations, or a ``dt`` other than the skill's.
+            UnknownFrame: a demonstration lacks one of :attr:`frames`.
+        """
+        total, samples = self._log_likelihood(demonstrations)
+        return total / samples
+
+    def bic(self, demonstrations: Sequence[Demonstration]) -> float:
+        """Bayesian information criterion on the demonstrations learned from: ``−2 ℓ + p log N``. Lower is better.
+
+        ``ℓ`` is the summed Viterbi log-likelihood of :meth:`score`, ``N`` the number of samples and ``p``
+        :attr:`n_parameters`.
+        """
+        total, samples = self._log_likelihood(demonstrations)
+        return -2.0 * total + self.n_parameters * np.log(samples)
+
+    @property
+    def n_parameters(self) -> int:
+        """Free parameters ``p`` of Θ: 35 per frame factor (a mean on R³×S³×R¹, 7 dimensions, and a symmetric
+        7×7 covariance), 2 per component (duration mean and std), ``|{π_k > 0}| − 1`` initial probabilities
+        and ``Σ_k (|{a_kj > 0}| + [ε_k > 0] − 1)`` transition/exit probabilities (each row sums to 1)."""
+        model = self.model
+        factors = int(model.factor_mask.sum())
+        rows = np.count_nonzero(model.trans, axis=1) + (model.exit > 0)
+        transitions = int(np.sum(np.maximum(rows - 1, 0)))
+        return 35 * factors + 2 * model.n_components + len(model.initial_components) - 1 + transitions
+
+    def _log_likelihood(self, demonstrations: Sequence[Demonstration]) -> tuple[float, int]:
+        if isinstance(demonstrations, Demonstration):
+            demonstrations = [demonstrations]
+        if not demonstrations:
+            raise InvalidDemonstration("demonstrations: none given")
+        total, samples = 0.0, 0
+        for index, demo in enumerate(demonstrations):
+            if not isinstance(demo, Demonstration):
+                raise InvalidDemonstration(f"demonstration {index}: expected a skillseq.Demonstration, "
+                                           f"got {type(demo).__name__}")
+            if abs(demo.dt - self.dt) > 1e-12:
+                raise InvalidDemonstration(f"demonstration {index}: dt = {demo.dt} differs from the skill's "
+                                           f"dt = {self.dt}; resample it")
+            try:
+                poses = demo.state_at(0).frame_poses(self.frames)
+            except UnknownFrame as exc:
+                raise UnknownFrame(f"demonstration {index}: {exc}") from None
+            total += decode_components(self.model, poses, demo.robot).log_likelihood
+            samples += demo.n_samples
+        return total, samples
+
+    def __repr__(self) -> str:
+        model = self.model
+        return (f"Skill({self.name!r}, K={model.n_components}, frames={list(self.frames)}, dt={self.dt:g} s, "
+                f"mean length {model.mean_length} steps = {model.mean_length * self.dt:.2f} s, "
+                f"{len(model.initial_components)} initial / {len(model.final_components)} final components)")
 
     def plan(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
              restrict_final: bool = True) -> ComponentPlan:
@@ -164,6 +234,8 @@ class Skill(archive.Archived):
         if not isinstance(tracking, TrackingOptions):
             raise InvalidInput(f"tracking: expected a TrackingOptions, got {type(tracking).__name__}")
         result = lqt.track(plan.means, plan.covariances, state.robot, dt=self.dt, options=tracking)
+        plausibility.check_speeds(result.states, self.dt, f"skill '{self.name}': reproduction over {plan.horizon} steps",
+                                  stacklevel=2)
         return Reproduction(components=plan.path, segments=plan.segments, states=result.states,
                             velocities=result.velocities, means=plan.means, covariances=plan.covariances,
                             log_likelihood=plan.log_likelihood, tracking=result)

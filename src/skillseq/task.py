@@ -95,6 +95,11 @@ class Plan:
         """Number of time steps T."""
         return len(self.path)
 
+    def __repr__(self) -> str:
+        parts = ", ".join(f"{segment.skill} {segment.start}–{segment.stop}" for segment in self.segments)
+        return (f"Plan({self.horizon} steps: {parts or 'no segments'}; log_likelihood={self.log_likelihood:.2f}, "
+                f"goal {'given' if self.goal is not None else 'none'})")
+
 
 @dataclass(frozen=True, eq=False)
 class Task(archive.Archived):
@@ -165,6 +170,11 @@ class Task(archive.Archived):
     def dt(self) -> float:
         """Sampling period of the skills (seconds)."""
         return self.skills[0].dt
+
+    def __repr__(self) -> str:
+        model = self.model
+        return (f"Task({' · '.join(self.names)}: K={model.n_components}, frames={list(model.frames)}, "
+                f"{model.n_edges} edges, mean length {model.mean_length} steps = {model.mean_length * self.dt:.2f} s)")
 
     def suffix(self, position: int) -> Task:
         """The task made of skills ``position..N−1`` with the same options (for replanning mid-task)."""

@@ -7,11 +7,13 @@
 
 from __future__ import annotations
 
+import warnings
 from importlib import resources
 
 import numpy as np
 
 from skillseq.demonstration import Demonstration
+from skillseq.errors import SkillseqWarning
 
 __all__ = ["BAXTER_VALVE_DT", "baxter_valve"]
 
@@ -28,10 +30,13 @@ def baxter_valve() -> list[Demonstration]:
     same in all eight). ``dt`` is :data:`BAXTER_VALVE_DT`; labels are ``"demo0"`` … ``"demo7"``.
 
     The recordings hold no gripper signal: the gripper column is the constant 100.0 of the source
-    (Baxter's "fully open" reading), kept unchanged.
+    (Baxter's "fully open" reading), kept unchanged; the loader silences the
+    :class:`~skillseq.errors.SkillseqWarning` that a 100 "m" opening raises for demonstrations one builds
+    oneself (docs/tutorial.md converts it).
     """
     path = resources.files(__package__) / "baxter_valve" / "demos.npz"
-    with resources.as_file(path) as file, np.load(file, allow_pickle=False) as data:
+    with (resources.as_file(path) as file, np.load(file, allow_pickle=False) as data, warnings.catch_warnings()):
+        warnings.filterwarnings("ignore", message=r".*gripper opening", category=SkillseqWarning)
         return [Demonstration(robot=data[f"demo{i}_robot"],
                               objects={"valve": data[f"demo{i}_frame0_pose"], "target": data[f"demo{i}_frame1_pose"]},
                               dt=BAXTER_VALVE_DT, label=f"demo{i}") for i in range(8)]
