@@ -78,7 +78,7 @@ def check_speeds(states: np.ndarray, dt: float, where: str, stacklevel: int = 1)
     if linear.max() > MAX_LINEAR_SPEED or angular.max() > MAX_ANGULAR_SPEED:
         return warn(f"{where}: peak speed {linear.max():.2f} m/s, {angular.max():.2f} rad/s exceeds the Panda's "
                     f"{MAX_LINEAR_SPEED} m/s, {MAX_ANGULAR_SPEED} rad/s; lengthen the horizon or check dt "
-                    f"({dt:g} s)", stacklevel)
+                    f"({dt:g} s), or smooth it with a larger TrackingOptions(control_weight=...)", stacklevel)
     return False
 
 

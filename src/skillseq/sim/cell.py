@@ -11,7 +11,8 @@ import copy
 import mujoco
 import numpy as np
 
-from skillseq.sim.scene import (ARM_JOINTS, DEFAULT_LAYOUT, FINGER_JOINTS, CellLayout, InitialState,
+from skillseq.errors import SimError
+from skillseq.sim.scene import (ARM_JOINTS, DEFAULT_LAYOUT, FINGER_JOINTS, CellLayout, CellObject, InitialState,
                                 build_model)
 
 GOOD_MARK_RGBA = np.array([0.2, 0.75, 0.25, 1.0])
@@ -19,12 +20,17 @@ DEFECT_MARK_RGBA = np.array([0.85, 0.1, 0.1, 1.0])
 
 
 class Cell:
-    """The simulated cell. ``model``/``data`` are public for the controller, renderer and tests."""
+    """The simulated cell. ``model``/``data`` are public for the controller, renderer and tests.
 
-    def __init__(self, layout: CellLayout = DEFAULT_LAYOUT):
+    ``objects`` adds the user's :class:`~skillseq.sim.scene.CellObject` s (primitives, MJCF bodies or bare
+    frames) to the cap and the peg; :attr:`object_names` lists everything :meth:`object_pose` reads.
+    """
+
+    def __init__(self, layout: CellLayout = DEFAULT_LAYOUT, objects: tuple[CellObject, ...] = ()):
         self.layout = layout
+        self.user_objects = {item.name: item for item in objects}
         # own copy: reset() tints the defect mark through geom_rgba, which lives in the model
-        self.model: mujoco.MjModel = copy.copy(build_model(layout))
+        self.model: mujoco.MjModel = copy.copy(build_model(layout, tuple(objects)))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.arm_qpos = np.array([m.jnt_qposadr[m.joint(n).id] for n in ARM_JOINTS])
@@ -33,9 +39,12 @@ class Cell:
         self.tcp_site = m.site("tcp").id
         self.gripper_actuator = m.actuator("gripper").id
         self.arm_actuators = np.array([m.actuator(n).id for n in ARM_JOINTS])
-        self.object_qpos = {name: m.jnt_qposadr[m.joint(name).id] for name in ("cap", "peg")}
-        self.object_dof = {name: m.jnt_dofadr[m.joint(name).id] for name in ("cap", "peg")}
-        self.object_body = {name: m.body(name).id for name in ("cap", "peg")}
+        free = ["cap", "peg"] + [item.name for item in objects if item.free]
+        self.object_qpos = {name: m.jnt_qposadr[m.joint(name).id] for name in free}
+        self.object_dof = {name: m.jnt_dofadr[m.joint(name).id] for name in free}
+        self.object_body = {name: m.body(name).id for name in ["cap", "peg"] + [item.name for item in objects
+                                                                               if item.has_body]}
+        self.object_names: tuple[str, ...] = ("cap", "peg") + tuple(self.user_objects)
         self.mark_geom = m.geom("cap_mark").id
         self.initial: InitialState | None = None
 
@@ -49,7 +58,9 @@ class Cell:
         d.qpos[self.arm_qpos] = initial.robot_qpos
         d.qpos[self.finger_qpos] = initial.gripper_width / 2
         d.ctrl[self.gripper_actuator] = initial.gripper_width
-        for name, pose in (("cap", initial.cap_pose), ("peg", initial.peg_pose)):
+        starts = [("cap", initial.cap_pose), ("peg", initial.peg_pose)]
+        starts += [(item.name, item.pose) for item in self.user_objects.values() if item.free]
+        for name, pose in starts:
             a = self.object_qpos[name]
             d.qpos[a:a + 7] = pose
         self.model.geom_rgba[self.mark_geom] = DEFECT_MARK_RGBA if initial.defective else GOOD_MARK_RGBA
@@ -77,9 +88,14 @@ class Cell:
         return np.concatenate([self.tcp_pose(), [self.gripper_width()]])
 
     def object_pose(self, name: str) -> np.ndarray:
-        """World pose (7,) of object ``name`` ('cap' or 'peg'), quaternion with w ≥ 0."""
-        a = self.object_qpos[name]
-        pose = self.data.qpos[a:a + 7].copy()
+        """World pose (7,) of object ``name`` (one of :attr:`object_names`), quaternion with w ≥ 0."""
+        if name in self.object_qpos:
+            a = self.object_qpos[name]
+            pose = self.data.qpos[a:a + 7].copy()
+        elif name in self.user_objects:  # fixed: where the model put it
+            pose = np.array(self.user_objects[name].pose)
+        else:
+            raise SimError(f"unknown object '{name}'; the cell holds {', '.join(self.object_names)}")
         pose[3:] /= np.linalg.norm(pose[3:])
         if pose[3] < 0:
             pose[3:] *= -1

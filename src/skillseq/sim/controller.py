@@ -187,15 +187,17 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
     m, d = cell.model, cell.data
     steps_per_sample = max(1, int(round(dt / m.opt.timestep)))
     twists = reference_twists(reference, dt)
-    robot, cap, peg, errors, cap_contacts, peg_contacts = [], [], [], [], [], []
+    robot, errors = [], []
+    objects = {name: [] for name in cell.object_names}
+    contacts = {name: [] for name in cell.object_body}
 
     def record(k: int) -> None:
         state = cell.robot_state()
         robot.append(state)
-        cap.append(cell.object_pose("cap"))
-        peg.append(cell.object_pose("peg"))
-        cap_contacts.append(cell.finger_contacts("cap"))
-        peg_contacts.append(cell.finger_contacts("peg"))
+        for name, poses in objects.items():
+            poses.append(cell.object_pose(name))
+        for name, touches in contacts.items():
+            touches.append(cell.finger_contacts(name))
         errors.append(float(np.linalg.norm(reference[k, :3] - state[:3])))
 
     fractions = np.arange(1, steps_per_sample + 1) / steps_per_sample
@@ -221,8 +223,8 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
             if hook is not None:
                 hook(cell)
     followed = reference if until is None else reference[:until]
-    return TrackLog(np.array(robot), {"cap": np.array(cap), "peg": np.array(peg)}, followed, np.array(errors), dt,
-                    contacts={"cap": np.array(cap_contacts), "peg": np.array(peg_contacts)},
+    return TrackLog(np.array(robot), {name: np.array(poses) for name, poses in objects.items()}, followed,
+                    np.array(errors), dt, contacts={name: np.array(touches) for name, touches in contacts.items()},
                     final_robot=cell.robot_state())
 
 

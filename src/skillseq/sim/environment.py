@@ -11,19 +11,27 @@ the objects.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
+
 import numpy as np
 
+from skillseq import plausibility
 from skillseq.errors import SimError
 from skillseq.execution import Reference, TrackResult
 from skillseq.sim.cell import Cell
-from skillseq.sim.controller import REFERENCE_DT, ImpedanceController, ImpedanceGains, StepHook, track
+from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, ImpedanceController, ImpedanceGains, StepHook,
+                                     track)
+from skillseq.sim.demonstrator import Waypoint, min_jerk_reference
 from skillseq.sim.perception import ORIENTATION_NOISE, POSITION_NOISE, Inspection, Perception
 from skillseq.sim.predicates import Verdict, task_succeeded
-from skillseq.sim.scene import DEFAULT_LAYOUT, CapState, CellLayout, InitialState, sample_initial_state
+from skillseq.sim.scene import DEFAULT_LAYOUT, CapState, CellLayout, CellObject, InitialState, sample_initial_state
 from skillseq.state import State
 
 #: Largest distance (m) between the current TCP and a reference's first pose that track() accepts.
 MAX_START_JUMP = 0.05
+#: Gripper references within this many metres outside 0 … 0.08 m (a recorded opening's rounding) are clamped silently.
+CLAMP_TOLERANCE = 1e-4
 
 
 class SimEnvironment:
@@ -36,13 +44,16 @@ class SimEnvironment:
         position_noise, orientation_noise: RMS perception errors in m and rad (0 for ground truth).
         gains: impedance gains of the controller.
         hook: called with the cell after every physics step (e.g. ``VideoRecorder.callback``).
+        objects: the user's objects and frames (:class:`~skillseq.sim.scene.CellObject`), observed with the
+            cap and the peg under their names (docs/simulation.md, "Your own objects").
     """
 
     def __init__(self, seed: int = 0, cap_state: CapState | str | None = None, defective: bool | None = None,
                  initial: InitialState | None = None, layout: CellLayout = DEFAULT_LAYOUT,
                  position_noise: float = POSITION_NOISE, orientation_noise: float = ORIENTATION_NOISE,
-                 gains: ImpedanceGains | None = None, hook: StepHook | None = None):
-        self.cell = Cell(layout)
+                 gains: ImpedanceGains | None = None, hook: StepHook | None = None,
+                 objects: Sequence[CellObject] = ()):
+        self.cell = Cell(layout, tuple(objects))
         self.controller = ImpedanceController(self.cell, gains)
         self.hook = hook
         rng = np.random.default_rng(seed)
@@ -63,8 +74,59 @@ class SimEnvironment:
         env.perception = Perception(cell, np.random.default_rng(seed), position_noise, orientation_noise)
         return env
 
+    @classmethod
+    def from_state(cls, state: State, objects: Sequence[CellObject] = (), seed: int = 0,
+                   position_noise: float = POSITION_NOISE, orientation_noise: float = ORIENTATION_NOISE,
+                   hook: StepHook | None = None, move_duration: float = 2.0) -> SimEnvironment:
+        """The cell set up in ``state``: the cap and the peg where ``state.objects`` puts them (where ``seed``
+        draws them otherwise), every other object of the state added as a bare frame unless ``objects``
+        describes it (the objects' poses are taken from the state), and the robot brought to ``state.robot``
+        by the controller (a minimum-jerk move of ``move_duration`` s from the home posture; the gripper
+        opening is the state's).
+
+        Raises:
+            SimError: an object of ``objects`` absent from the state, or a robot state the controller cannot
+                reach within 5 mm.
+        """
+        described = {item.name: item for item in objects}
+        missing = sorted(set(described) - set(state.objects))
+        if missing:
+            raise SimError(f"objects {missing} are described but not in the state's objects "
+                           f"{sorted(state.objects)}; the state gives their poses")
+        placed = []
+        for name, pose in state.objects.items():
+            if name in ("cap", "peg"):
+                continue
+            item = described.get(name, CellObject(name, tuple(pose), shape="frame"))
+            placed.append(dataclasses.replace(item, pose=tuple(pose)))
+        rng = np.random.default_rng(seed)
+        initial = sample_initial_state(rng, DEFAULT_LAYOUT)
+        if "cap" in state.objects:
+            initial.cap_pose = np.array(state.objects["cap"], dtype=float)
+        if "peg" in state.objects:
+            initial.peg_pose = np.array(state.objects["peg"], dtype=float)
+        initial.gripper_width = float(np.clip(state.robot[7], 0.0, GRIPPER_OPEN))
+        env = cls(seed=seed, initial=initial, position_noise=position_noise, orientation_noise=orientation_noise,
+                  hook=hook, objects=placed)
+        env.move_to(state.robot, move_duration)
+        return env
+
+    def move_to(self, robot: np.ndarray, duration: float = 2.0, tolerance: float = 0.005) -> TrackResult:
+        """Bring the TCP to the robot state ``robot`` (8,) with a minimum-jerk reference of ``duration`` s and
+        hold it 0.5 s; raises :class:`SimError` when it ends more than ``tolerance`` m away."""
+        robot = np.asarray(robot, dtype=float)
+        start = self.cell.robot_state()
+        reference = min_jerk_reference(start, [Waypoint(robot[:7], float(robot[7]), duration, 0.5)])
+        result = self.track(reference)
+        miss = float(np.linalg.norm(self.cell.tcp_pose()[:3] - robot[:3]))
+        if miss > tolerance:
+            raise SimError(f"the robot cannot reach {np.round(robot[:3], 3).tolist()} m: it stopped {miss * 1e3:.0f} mm "
+                           "away (outside the Panda's workspace or joint limits?)")
+        return result
+
     def observe(self) -> State:
-        """Current ``skillseq.State``: exact robot state (8,), noisy cap and peg poses (7,)."""
+        """Current ``skillseq.State``: exact robot state (8,), noisy poses (7,) of the cap, the peg and every
+        user object."""
         return State(robot=self.cell.robot_state(), objects=self.perception.object_poses())
 
     def inspect(self) -> Inspection:
@@ -85,10 +147,12 @@ class SimEnvironment:
                 robot on its way to that sample (:func:`skillseq.sim.controller.track`).
         Returns:
             ``TrackResult`` with ``states`` (T, 8) the measured robot states at the reference instants (the
-            first is the state before moving) and ``info``: ``objects`` {'cap', 'peg'}: (T, 7) true object
-            poses at those instants, ``errors`` (T,) TCP position errors ‖p_ref − p‖ in m, ``max_error`` (m),
-            ``contacts`` {'cap', 'peg'}: (T, 2) bool finger contacts (left, right), ``final_robot`` (8,) the
-            state after settling, ``dt``.
+            first is the state before moving) and ``info``: ``objects`` {name: (T, 7)} true poses of every
+            object at those instants, ``errors`` (T,) TCP position errors ‖p_ref − p‖ in m, ``max_error`` (m),
+            ``contacts`` {name: (T, 2)} bool finger contacts (left, right) of every object with a body,
+            ``final_robot`` (8,) the state after settling, ``dt``.
+        Warns:
+            SkillseqWarning: the gripper column leaves 0 … 0.08 m (the cell clamps it).
         Raises:
             SimError: for a malformed reference or one that starts more than :data:`MAX_START_JUMP` from the
                 current TCP (a planner bug, not something to lunge at).
@@ -101,6 +165,10 @@ class SimEnvironment:
             raise SimError(f"reference must have shape (T, 8), got {states.shape}")
         if not np.all(np.isfinite(states)):
             raise SimError("reference holds non-finite values")
+        widths = states[:, 7]
+        if widths.max() > GRIPPER_OPEN + CLAMP_TOLERANCE or widths.min() < -CLAMP_TOLERANCE:
+            plausibility.warn(f"reference gripper column spans {widths.min():.4g} … {widths.max():.4g} m; the Panda "
+                              f"hand opens 0 … {GRIPPER_OPEN} m, so the cell clamps it", stacklevel=1)
         jump = float(np.linalg.norm(states[0, :3] - self.cell.tcp_pose()[:3]))
         if jump > MAX_START_JUMP:
             raise SimError(f"reference starts {jump * 100:.1f} cm from the TCP (limit {MAX_START_JUMP * 100:.0f} cm)")

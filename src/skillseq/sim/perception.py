@@ -77,8 +77,8 @@ class Perception:
         return np.concatenate([position, q if q[0] >= 0 else -q])
 
     def object_poses(self) -> dict[str, np.ndarray]:
-        """Noisy world poses ``{"cap": (7,), "peg": (7,)}``."""
-        return {name: self.perturb(self.cell.object_pose(name)) for name in ("cap", "peg")}
+        """Noisy world poses ``{name: (7,)}`` of every object of the cell (cap, peg and the user's objects)."""
+        return {name: self.perturb(self.cell.object_pose(name)) for name in self.cell.object_names}
 
     def inspect_cap(self) -> Inspection:
         """The cap's state (from its true orientation, as a classifier on the point cloud would) and

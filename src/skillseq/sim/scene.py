@@ -35,6 +35,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from skillseq.errors import SimError
 from skillseq.geometry import quaternion
 
 ASSETS = Path(__file__).parent / "assets"
@@ -101,6 +102,78 @@ class CellLayout:
 
 
 DEFAULT_LAYOUT = CellLayout()
+
+#: Shapes of a :class:`CellObject`, with the number of ``size`` entries each takes (None: none).
+OBJECT_SHAPES = {"box": 3, "cylinder": 2, "sphere": 1, "mjcf": None, "frame": None}
+#: Names the cell itself uses (its objects, the robot and world frames).
+CELL_NAMES = ("cap", "peg", "r", "g")
+
+
+@dataclass(frozen=True)
+class CellObject:
+    """A user's object (or a bare frame) added to the cell, observed like the cap and the peg.
+
+    Attributes:
+        name: its frame name in observations (``State.objects[name]``); not ``cap``, ``peg``, ``r``, ``g``.
+        pose: world pose ``[x, y, z, qw, qx, qy, qz]`` at reset (metres; scalar-first unit quaternion).
+        shape: ``"box"`` (``size`` = 3 half-lengths), ``"cylinder"`` (radius, half-height; axis = local z),
+            ``"sphere"`` (radius), ``"mjcf"`` (the body's contents in ``mjcf``) or ``"frame"`` (no geometry:
+            a named pose, e.g. a target the skill is conditioned on).
+        size: metres, as above.
+        mjcf: for ``shape="mjcf"``: MJCF elements forming the body in its own frame, e.g.
+            ``'<geom type="capsule" size="0.01 0.04" density="800"/><site name="tip" pos="0 0 0.05"/>'``
+            (element names get the prefix ``<name>/``; no assets such as meshes).
+        free: a free joint (gravity and contacts move it; the robot can push or grasp it) or fixed in the world.
+        mass: kilograms (primitives only; an MJCF body's mass comes from its geoms).
+        friction: sliding friction of a primitive (the cap's is 1.0).
+        rgba: colour of a primitive.
+    """
+
+    name: str
+    pose: tuple[float, ...]
+    shape: str = "box"
+    size: tuple[float, ...] = (0.02, 0.02, 0.02)
+    mjcf: str = ""
+    free: bool = False
+    mass: float = 0.1
+    friction: float = 1.0
+    rgba: tuple[float, float, float, float] = (0.2, 0.45, 0.85, 1.0)
+
+    def __post_init__(self) -> None:
+        where = f"cell object {self.name!r}"
+        if not isinstance(self.name, str) or not self.name or self.name in CELL_NAMES or "/" in self.name:
+            raise SimError(f"{where}: the name must be a non-empty string without '/', other than "
+                           f"{', '.join(CELL_NAMES)}")
+        if self.shape not in OBJECT_SHAPES:
+            raise SimError(f"{where}: unknown shape {self.shape!r}; known: {', '.join(OBJECT_SHAPES)}")
+        try:
+            pose = np.array(self.pose, dtype=float)
+            size = np.array(self.size, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise SimError(f"{where}: pose and size must be numbers ({exc})") from None
+        if pose.shape != (7,) or not np.all(np.isfinite(pose)):
+            raise SimError(f"{where}: pose must be 7 finite numbers [x, y, z, qw, qx, qy, qz], got {pose.tolist()}")
+        norm = np.linalg.norm(pose[3:])
+        if abs(norm - 1.0) > 1e-3:
+            raise SimError(f"{where}: the pose's quaternion {pose[3:].tolist()} has norm {norm:.4g}, not 1")
+        pose[3:] /= norm
+        expected = OBJECT_SHAPES[self.shape]
+        if expected is not None and (size.shape != (expected,) or not np.all(size > 0) or not np.all(np.isfinite(size))):
+            raise SimError(f"{where}: a {self.shape} takes {expected} positive size(s) in metres, got {size.tolist()}")
+        if (self.shape == "mjcf") != bool(self.mjcf):
+            raise SimError(f"{where}: give mjcf exactly when shape is 'mjcf'")
+        if self.shape == "frame" and self.free:
+            raise SimError(f"{where}: a frame has no body to move; it cannot be free")
+        if not (np.isfinite(self.mass) and self.mass > 0 and np.isfinite(self.friction) and self.friction >= 0):
+            raise SimError(f"{where}: mass must be positive and friction non-negative, got {self.mass}, {self.friction}")
+        object.__setattr__(self, "pose", tuple(float(v) for v in pose))
+        object.__setattr__(self, "size", tuple(float(v) for v in size) if expected is not None else ())
+        object.__setattr__(self, "rgba", tuple(float(v) for v in self.rgba))
+
+    @property
+    def has_body(self) -> bool:
+        """Whether it is a body (with geometry) rather than a bare frame."""
+        return self.shape != "frame"
 
 
 @dataclass
@@ -331,8 +404,49 @@ def _add_visuals(spec: mujoco.MjSpec) -> None:
     top.fovy = 45.0
 
 
-def build_spec(layout: CellLayout = DEFAULT_LAYOUT) -> mujoco.MjSpec:
-    """The cell as an editable :class:`mujoco.MjSpec` (Panda from the vendored MJCF plus the cell)."""
+def _add_object(spec: mujoco.MjSpec, item: CellObject) -> None:
+    """A user's object: a body ``item.name`` (free joint of the same name when ``item.free``) at its pose, or a
+    site ``item.name`` on the world body for a frame."""
+    position, orientation = list(item.pose[:3]), list(item.pose[3:])
+    if item.shape == "frame":
+        site = spec.worldbody.add_site()
+        site.name, site.pos, site.quat = item.name, position, orientation
+        site.size = [0.01, 0.01, 0.01]
+        site.rgba = [0.9, 0.3, 0.1, 0.6]
+        site.group = 1
+        return
+    if item.shape == "mjcf":
+        joint = '<freejoint name="joint"/>' if item.free else ""
+        xml = f'<mujoco><worldbody><body name="body">{joint}{item.mjcf}</body></worldbody></mujoco>'
+        try:
+            child = mujoco.MjSpec.from_string(xml)
+        except ValueError as exc:
+            raise SimError(f"cell object {item.name!r}: invalid MJCF ({exc})") from None
+        frame = spec.worldbody.add_frame()
+        frame.pos, frame.quat = position, orientation
+        spec.attach(child, prefix=f"{item.name}/", frame=frame)
+        spec.body(f"{item.name}/body").name = item.name
+        if item.free:
+            spec.joint(f"{item.name}/joint").name = item.name
+        return
+    body = spec.worldbody.add_body()
+    body.name, body.pos, body.quat = item.name, position, orientation
+    if item.free:
+        body.add_freejoint().name = item.name
+    geom = body.add_geom()
+    geom.name = item.name
+    geom.type = {"box": mujoco.mjtGeom.mjGEOM_BOX, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+                 "sphere": mujoco.mjtGeom.mjGEOM_SPHERE}[item.shape]
+    geom.size = list(item.size) + [0.0] * (3 - len(item.size))
+    geom.mass = item.mass
+    geom.friction = [item.friction, 0.01, 0.0001]
+    geom.condim = 4
+    geom.rgba = list(item.rgba)
+
+
+def build_spec(layout: CellLayout = DEFAULT_LAYOUT, objects: tuple[CellObject, ...] = ()) -> mujoco.MjSpec:
+    """The cell as an editable :class:`mujoco.MjSpec` (Panda from the vendored MJCF plus the cell), with the
+    user's ``objects`` added."""
     spec = mujoco.MjSpec.from_file(str(PANDA_XML))
     spec.modelname = "skillseq_cell"
     opt = spec.option
@@ -348,10 +462,19 @@ def build_spec(layout: CellLayout = DEFAULT_LAYOUT) -> mujoco.MjSpec:
     _add_fixtures(spec, layout)
     _add_cap(spec, layout)
     _add_peg(spec, layout)
+    names = [item.name for item in objects]
+    if len(set(names)) != len(names):
+        raise SimError(f"cell objects: a name appears twice in {names}")
+    for item in objects:
+        _add_object(spec, item)
     return spec
 
 
 @functools.lru_cache(maxsize=4)
-def build_model(layout: CellLayout = DEFAULT_LAYOUT) -> mujoco.MjModel:
-    """Compiled model of the cell (cached per layout; treat it as read-only except ``geom_rgba``)."""
-    return build_spec(layout).compile()
+def build_model(layout: CellLayout = DEFAULT_LAYOUT, objects: tuple[CellObject, ...] = ()) -> mujoco.MjModel:
+    """Compiled model of the cell (cached per layout and objects; treat it as read-only except ``geom_rgba``)."""
+    spec = build_spec(layout, tuple(objects))
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        raise SimError(f"the cell with objects {[item.name for item in objects]} does not compile: {exc}") from None
