@@ -86,8 +86,11 @@ def test_a_reproduction_faster_than_the_panda_warns():
     normal = no_warning(skill.reproduce, state)
     linear, angular = independent_speeds(normal.states, skill.dt)
     assert linear < 1.7 and angular < 2.5
-    with pytest.warns(SkillseqWarning, match=r"reproduction over 8 steps: peak speed .* exceeds the Panda's") as record:
-        fast = skill.reproduce(state, horizon=8)
+    # the same recordings with dt ten times too small: every speed ten times higher
+    rushed = [ss.Demonstration(robot=demo.robot, objects=demo.objects, dt=0.002) for demo in demos]
+    skill = ss.Skill.learn("reach", rushed, frames=["cap"], n_components=6)
+    with pytest.warns(SkillseqWarning, match=r"reproduction over \d+ steps: peak speed .* exceeds the Panda's") as record:
+        fast = skill.reproduce(state)
     linear, angular = independent_speeds(fast.states, skill.dt)
     assert linear > 1.7 or angular > 2.5
     assert f"{linear:.2f} m/s" in str(record[0].message)
