@@ -13,7 +13,7 @@ in (the peg already in the station, a cap standing at the platform's edge) are s
 Recordings are :class:`Recording` (plain arrays); :func:`to_demonstration` converts one to
 ``skillseq.Demonstration`` at the boundary.
 
-Why one file of just over 400 lines: the thirteen skill-instance scripts share the via-point, jitter and
+Why one file of just over 400 lines: the seven skill scripts (thirteen instances) share the via-point, jitter and
 timing helpers above them, and read best next to each other.
 """
 
