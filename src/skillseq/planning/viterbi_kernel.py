@@ -45,6 +45,27 @@ def supports(log_duration):
 
 
 @njit(cache=True)
+def _relax(tails, heads, through, lo, hi, low, high, n_steps):
+    """Relax ``low``/``high`` (in place) along the edges ``tails[e] → heads[e]`` until nothing changes:
+    ``low[head] ≤ low[tail] + lo[k]`` and ``high[head] ≥ min(high[tail] + hi[k], T)`` with ``k = through[e]``,
+    the component whose duration the edge adds; tails with ``high < 0`` (unreached) are skipped."""
+    changed = True
+    while changed:
+        changed = False
+        for e in range(tails.size):
+            i, j, k = tails[e], heads[e], through[e]
+            if high[i] < 0 or hi[k] < 1:
+                continue
+            if low[i] + lo[k] < low[j]:
+                low[j] = low[i] + lo[k]
+                changed = True
+            candidate = min(high[i] + hi[k], n_steps)
+            if candidate > high[j]:
+                high[j] = candidate
+                changed = True
+
+
+@njit(cache=True)
 def end_windows(log_init, source, target, log_exit, lo, hi, n_steps, restrict_final):
     """``first (K,)``, ``last (K,)``: the steps at which a segment of j may end on a path of T steps.
 
@@ -61,40 +82,14 @@ def end_windows(log_init, source, target, log_exit, lo, hi, n_steps, restrict_fi
         if log_init[j] > NEG_INF and hi[j] >= 1:
             early[j] = lo[j]
             late[j] = min(hi[j], n_steps)
-    changed = True
-    while changed:
-        changed = False
-        for e in range(source.size):
-            i, j = source[e], target[e]
-            if late[i] < 0 or hi[j] < 1:
-                continue
-            if early[i] + lo[j] < early[j]:
-                early[j] = early[i] + lo[j]
-                changed = True
-            candidate = min(late[i] + hi[j], n_steps)
-            if candidate > late[j]:
-                late[j] = candidate
-                changed = True
+    _relax(source, target, target, lo, hi, early, late, n_steps)
     fewest = np.full(n_components, big, np.int64)
     most = np.full(n_components, -1, np.int64)
     for j in range(n_components):
         if not restrict_final or log_exit[j] > NEG_INF:
             fewest[j] = 0
             most[j] = n_steps if not restrict_final else 0
-    changed = True
-    while changed:
-        changed = False
-        for e in range(source.size):
-            i, j = source[e], target[e]
-            if most[j] < 0 or hi[j] < 1:
-                continue
-            if lo[j] + fewest[j] < fewest[i]:
-                fewest[i] = lo[j] + fewest[j]
-                changed = True
-            candidate = min(hi[j] + most[j], n_steps)
-            if candidate > most[i]:
-                most[i] = candidate
-                changed = True
+    _relax(target, source, target, lo, hi, fewest, most, n_steps)
     first = np.maximum(early, n_steps - most)
     last = np.minimum(late, n_steps - fewest)
     return first, last
