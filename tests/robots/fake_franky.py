@@ -3,8 +3,8 @@ franky's documentation (``_franky.pyi`` of franky-control 2.0): quaternions (x, 
 milliseconds, asynchronous motions whose errors surface in ``poll_motion``/``join_motion``, gripper commands
 returning futures, exceptions defined in the ``franky`` module.
 
-The robot is kinematic and exact: a waypoint motion reaches waypoint k at k · minimum_time of the robot's
-clock (wall time since construction), a ``CartesianMotion`` jumps to its target, an impedance tracking motion
+The robot is kinematic and exact: a waypoint motion moves along geodesics and reaches each waypoint after its
+minimum time (the robot's clock is wall time since construction), a ``CartesianMotion`` jumps to its target, an impedance tracking motion
 sits on its latest reference. ``fail_motion_after`` / ``gripper_error`` make the next motion / gripper command
 fail the way libfranka reports a reflex or a gripper fault. Install it with :func:`installed` (it replaces the
 ``franky`` module in ``sys.modules`` for the duration of a test).
@@ -188,14 +188,15 @@ class Robot:
             self._motion = None
             return
         if isinstance(motion, CartesianWaypointMotion):
-            step = motion.waypoints[0].minimum_time.to_sec()
-            targets = np.stack([_pose(w.target.pose.end_effector_pose) for w in motion.waypoints])
-            s = elapsed / step - 1.0            # waypoint k (0-based) is reached at (k + 1) · step
-            if s >= len(targets) - 1:
-                self._pose, self._motion = targets[-1], None
-            elif s >= 0:
-                k = int(np.floor(s))
-                self._pose = manifold.exp(targets[k], (s - k) * manifold.log(targets[k], targets[k + 1]))
+            if not hasattr(motion, "knots"):        # the pose at the start, then each waypoint at its minimum time
+                motion.knots = np.vstack([self._pose] + [_pose(w.target.pose.end_effector_pose) for w in motion.waypoints])
+                motion.times = np.cumsum([0.0] + [w.minimum_time.to_sec() for w in motion.waypoints])
+            if elapsed >= motion.times[-1]:
+                self._pose, self._motion = motion.knots[-1], None
+            else:
+                k = int(np.searchsorted(motion.times, elapsed, side="right")) - 1
+                u = (elapsed - motion.times[k]) / (motion.times[k + 1] - motion.times[k])
+                self._pose = manifold.exp(motion.knots[k], u * manifold.log(motion.knots[k], motion.knots[k + 1]))
         elif isinstance(motion, CartesianImpedanceTrackingMotion) and motion.reference is not None:
             self._pose = _pose(motion.reference.target)
 

@@ -71,8 +71,8 @@ def test_pose_source_errors_name_the_object(fake):
         env.observe()
 
 
-def test_track_sends_one_waypoint_per_sample_and_measures_at_the_instants(fake):
-    env = FrankyEnvironment.connect("robot")
+def test_track_sends_waypoints_with_the_references_timing_and_measures_at_the_instants(fake):
+    env = FrankyEnvironment.connect("robot", controller=ControllerOptions(waypoint_period=0.02))
     start = env.robot_state()
     reference = straight_reference(start, [0.05, -0.02, -0.03], n=11)
     result = env.track(reference)
@@ -87,12 +87,21 @@ def test_track_sends_one_waypoint_per_sample_and_measures_at_the_instants(fake):
     speed = np.linalg.norm(np.stack([w.target.velocity.end_effector_twist.linear for w in motion.waypoints]), axis=1)
     np.testing.assert_allclose(speed[:-1], np.linalg.norm([0.05, -0.02, -0.03]) / 0.2, rtol=1e-9)
     assert speed[-1] == 0.0
-    # the fake reaches waypoint k one period after k-1, so the samples lag by at most one period
+    # the fake follows exactly: errors are the sampling delay after each instant (well under 2 mm at 0.3 m/s)
     assert result.states.shape == (11, 8)
-    assert result.info["max_error"] <= 0.0062 + 1e-3
+    assert result.info["max_error"] < 0.002
     assert result.info["final_error"] < 1e-9
     np.testing.assert_allclose(result.info["errors"], np.linalg.norm(result.states[:, :3] - reference.states[:, :3],
                                                                      axis=1))
+
+
+def test_waypoint_period_thins_the_waypoints_and_keeps_the_last(fake):
+    env = FrankyEnvironment.connect("robot")                   # default: a waypoint every 0.1 s
+    reference = straight_reference(env.robot_state(), [0.0, 0.03, 0.0], n=13)
+    env.track(reference)
+    waypoints = env.robot.motions[-1].waypoints
+    assert [w.minimum_time.to_sec() for w in waypoints] == [0.1, 0.1, 0.04]        # samples 5, 10 and 12
+    np.testing.assert_allclose(waypoints[-1].target.pose.end_effector_pose.translation, reference.states[-1, :3])
 
 
 def test_waypoint_quaternions_keep_the_robots_hemisphere(fake):

@@ -140,9 +140,9 @@ def test_learned_skill_reproduced_on_the_robot_ends_where_demonstrated(cell, rec
 
     assert np.linalg.norm(reached[:3] - expected[:3]) < POSITION_TOLERANCE
     assert manifold.orientation_angle(reached[:7], expected) < ORIENTATION_TOLERANCE
-    # tracking: the motion generator lags the reference by tens of ms mid-motion and reaches its end exactly
+    # tracking: the motion generator lags the reference by a few ms mid-motion and reaches its end exactly
     assert result.states.shape == reference.states.shape
-    assert result.info["max_error"] < 0.02
+    assert result.info["max_error"] < 0.01
     assert result.info["final_error"] < 0.001
     np.testing.assert_allclose(result.info["errors"],
                                np.linalg.norm(result.states[:, :3] - reference.states[:, :3], axis=1))

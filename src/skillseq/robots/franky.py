@@ -27,8 +27,9 @@ must return the same names every time.
 
 **Tracking.** :meth:`FrankyEnvironment.track` follows a reference ``(T, 8)`` sampled every ``dt``:
 
-* ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through all samples, each
-  waypoint with the reference's velocity and a minimum time of ``dt`` — the robot's own motion generator
+* ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through the samples (one waypoint
+  every ``waypoint_period``), each with the reference's velocity and the reference's time to it as
+  minimum time — the robot's own motion generator
   and joint impedance controller, which never goes faster than the reference and slows down where the
   dynamics limits (scaled by ``dynamics_factor``) demand;
 * ``mode="impedance"``: franky's client-side ``CartesianImpedanceTrackingMotion`` (torque control
@@ -146,6 +147,10 @@ class ControllerOptions:
         max_speed, max_angular_speed: m/s and rad/s; a reference moving the TCP faster anywhere is refused
             before the robot moves.
         move_dynamics_factor: fraction of the limits for :meth:`FrankyEnvironment.move_to` (point-to-point).
+        waypoint_period: seconds between two waypoints (every ``round(period/dt)``-th reference sample and the
+            last). The motion generator reaches each waypoint with the reference's velocity but zero
+            acceleration, which costs time at every waypoint: on franky-sim a 2.6 s reproduction lagged up to
+            17.5 mm with a waypoint every sample (20 ms) and 4.5 mm with one every 0.1 s.
         translational_stiffness, rotational_stiffness: N/m and Nm/rad of the impedance controller
             (critically damped).
         settle: seconds to hold the last reference sample after its end (impedance; waypoints always
@@ -162,6 +167,7 @@ class ControllerOptions:
     max_speed: float = 0.5
     max_angular_speed: float = 1.5
     move_dynamics_factor: float = 0.1
+    waypoint_period: float = 0.1
     translational_stiffness: float = 1000.0
     rotational_stiffness: float = 50.0
     settle: float = 0.5
@@ -176,7 +182,7 @@ class ControllerOptions:
             if not 0 < getattr(self, name) <= 1:
                 raise InvalidInput(f"ControllerOptions.{name}: must be in (0, 1], got {getattr(self, name)!r}")
         for name in ("translational_stiffness", "rotational_stiffness", "max_start_jump", "timeout", "max_speed",
-                     "max_angular_speed"):
+                     "max_angular_speed", "waypoint_period"):
             if not getattr(self, name) > 0:
                 raise InvalidInput(f"ControllerOptions.{name}: must be positive, got {getattr(self, name)!r}")
         if not self.settle >= 0:
@@ -464,11 +470,15 @@ class FrankyEnvironment:
         franky = import_franky()
         local, rotation = self._base_frame_poses(poses)
         waypoints = []
-        for k in range(1, len(poses)):
+        stride = max(1, int(round(self.controller.waypoint_period / dt)))
+        previous = 0
+        for k in [*range(stride, len(poses) - 1, stride), len(poses) - 1]:
             linear, angular = twist_from_tangent(poses[k], velocities[k])
             state = franky.CartesianState(franky.RobotPose(affine_from_pose(local[k])),
                                           franky.RobotVelocity(franky.Twist(rotation @ linear, rotation @ angular)))
-            waypoints.append(franky.CartesianWaypoint(state, minimum_time=franky.Duration(int(round(dt * 1000)))))
+            minimum_time = franky.Duration(int(round((k - previous) * dt * 1000)))
+            waypoints.append(franky.CartesianWaypoint(state, minimum_time=minimum_time))
+            previous = k
         measured = np.empty_like(poses)
         measured[0] = self.robot_state()
         events: list = []
