@@ -93,3 +93,14 @@ def test_every_option_of_the_library_reaches_it(files, capsys):
     assert "planned 40 steps" in capsys.readouterr().out
     assert main(["compose", str(files / "tuned.skill"), "--anchor", "cap", "-o", str(files / "x.task")]) == 2
     assert "--anchor: expected ENTITY=FRAME" in capsys.readouterr().err
+
+
+def test_learn_without_counts_finds_them_and_show_reports_the_choice(files, capsys):
+    assert main(["learn", str(files / "grasp.demos"), "--name", "grasp", "--frames", "cap",
+                 "-o", str(files / "auto.skill")]) == 0
+    capsys.readouterr()
+    assert main(["show", str(files / "auto.skill")]) == 0
+    printed = capsys.readouterr().out
+    assert "branches: 2 found from the demonstrations (B=1: BIC" in printed
+    skill = ss.Skill.load(files / "auto.skill")
+    assert f"components: K = {skill.model.n_components} chosen by BIC (K=6:" in printed

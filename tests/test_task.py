@@ -198,8 +198,9 @@ def test_planning_errors_explain_themselves(task, grasp, place):
         task.plan(ss.State(state.robot, {"cap": state.objects["cap"]}))
     with pytest.raises(InfeasibleHorizon, match=r"T=3\).*sum of the skills' mean lengths"):
         task.plan(state, horizon=3)
-    # feasibility weights of tens of nats, pruned at 1e-3: no end of a grasp matches place well enough
-    strict = ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting="feasibility", prune_below=1e-3))
+    # the matching ends cost a few nats (weights e^-KL well below 0.5), the others thousands: pruned at 0.5
+    # no end of a grasp matches place well enough
+    strict = ss.Task.compose([grasp, place], ss.CascadeOptions(transition_weighting="feasibility", prune_below=0.5))
     with pytest.raises(InfeasibleHorizon, match="no transition from skill 'grasp' into skill 'place' survives eq. \\(4\\)"):
         strict.plan(state)
 

@@ -39,7 +39,7 @@ import numpy as np
 from skillseq import strictjson
 from skillseq.errors import InvalidInput, RobotError, SkillseqError
 from skillseq.models.initialization import FEATURE_SCALINGS
-from skillseq.models.learning import LearningOptions
+from skillseq.models.learning import INITIALIZATIONS, LearningOptions
 from skillseq.planning.cascade import DIVERGENCES, TRANSITION_WEIGHTINGS, CascadeOptions
 
 EXIT_BAD_INPUT = 2
@@ -126,8 +126,10 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("demos", type=Path, help="a .demos file or a directory of them")
     learn.add_argument("--name", required=True, help="name of the skill (e.g. grasp)")
     learn.add_argument("--frames", required=True, nargs="+", help="task parameters: object names, r (robot), g (world)")
-    learn.add_argument("--components", type=int, required=True, help="number of components K")
-    learn.add_argument("--branches", type=int, default=1, help="number of skill instances B (default 1)")
+    learn.add_argument("--components", type=int, default=None,
+                       help="number of components K (default: chosen by BIC)")
+    learn.add_argument("--branches", type=int, default=None,
+                       help="number of skill instances B (default: found from the demonstrations' end poses)")
     learn.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     defaults = LearningOptions()
     learn.add_argument("--max-iterations", type=int, default=defaults.max_iterations,
@@ -139,8 +141,11 @@ def _parser() -> argparse.ArgumentParser:
                        f"(m²) (default {' '.join(f'{v:g}' for v in defaults.regularization)})")
     learn.add_argument("--min-duration-std", type=float, default=defaults.min_duration_std,
                        help=f"σ_min of the durations in steps (default {defaults.min_duration_std:g})")
+    learn.add_argument("--initialization", choices=INITIALIZATIONS, default=defaults.initialization,
+                       help="multi-branch start: one chain per instance found from the end poses, or k-means++ "
+                       f"on all samples (default {defaults.initialization})")
     learn.add_argument("--feature-scaling", choices=FEATURE_SCALINGS, default=defaults.feature_scaling,
-                       help=f"scaling of the k-means++ features of a multi-branch skill (default {defaults.feature_scaling})")
+                       help=f"scaling of the k-means++ features of --initialization kmeans (default {defaults.feature_scaling})")
     learn.add_argument("-o", "--output", type=Path, required=True, help="skill file to write")
     learn.set_defaults(run=_learn)
 
@@ -236,7 +241,8 @@ def _learn(arguments: argparse.Namespace) -> int:
     start = time.perf_counter()
     regularization = LearningOptions().regularization if arguments.regularization is None else arguments.regularization
     options = LearningOptions(max_iterations=arguments.max_iterations, tol=arguments.tol, regularization=regularization,
-                              min_duration_std=arguments.min_duration_std, feature_scaling=arguments.feature_scaling)
+                              min_duration_std=arguments.min_duration_std, initialization=arguments.initialization,
+                              feature_scaling=arguments.feature_scaling)
     skill = Skill.learn(arguments.name, demos, arguments.frames, arguments.components, seed=arguments.seed,
                         branches=arguments.branches, options=options)
     skill.save(arguments.output)
@@ -436,6 +442,8 @@ def _show(arguments: argparse.Namespace) -> int:
         raise InvalidInput("--demos: only used to draw the figure; give --figure PATH too")
     skill = Skill.load(arguments.skill)
     print(f"{arguments.skill}: skill '{skill.name}': {_summary(skill)}")
+    for line in _selection_lines(skill.info):
+        print(line)
     model = skill.model
     print("| component | duration mean [steps] | duration std | successors | exit |")
     print("|---|---|---|---|---|")
@@ -453,6 +461,25 @@ def _show(arguments: argparse.Namespace) -> int:
         plot_skill(skill, demos, path=arguments.figure)
         print(f"figure -> {arguments.figure}")
     return 0
+
+
+def _selection_lines(info: dict) -> list[str]:
+    """How B and K were chosen (Skill.info), one line each; nothing for a skill learned with both given."""
+    lines = []
+    if "branch_candidates" in info:
+        tried = "; ".join(f"B={c['B']}: BIC {c['bic']:.1f}, separation "
+                          f"{'-' if c['separation'] is None else format(c['separation'], '.1f')}, smallest {c['smallest']}"
+                          for c in info["branch_candidates"])
+        lines.append(f"branches: {info['branches']} found from the demonstrations ({tried})")
+    elif "branches" in info:
+        lines.append(f"branches: {info['branches']} (given)")
+    if "component_bic" in info:
+        tried = "; ".join(f"K={k}: {score:.1f}" for k, score in info["component_bic"])
+        best = min(info["component_bic"], key=lambda pair: pair[1])[0]
+        lines.append(f"components: K = {best} chosen by BIC ({tried})")
+    elif info.get("n_components_requested") is not None:
+        lines.append(f"components: {info['n_components_requested']} requested")
+    return lines
 
 
 def _summary(skill) -> str:

@@ -39,8 +39,10 @@ Decisions (docs/experiment.md has the measurements behind them):
   peg is held in the hand, so its frame only repeats the robot's start pose r with perception noise
   added: after a learned pick, {p, r, g} still let that noise pull the peg 5–6 mm off the hole (3/6),
   {r, g} did not (6/8; both failures were pegs held 10 mm off the pads' centre).
-* **Multi-branch skills** are initialized with ``feature_scaling="block"``
-  (:func:`skillseq.models.initialization.sample_features`).
+* **Instances are not given**: every skill is learned with Table I's K but without its B; the number of
+  instances and the demonstrations of each are found from the demonstrations' end poses
+  (:func:`skillseq.models.model_selection.find_branches`), and each instance gets its own chain of components
+  (``initialization="branches"``). Table I reports the B found next to the paper's.
 * **Composition** uses ``transition_weighting="relative"``: the "feasibility" weighting of docs/theory.md §10
   divided by the junction's largest row sum (same plans, no underflow, rows stay sub-stochastic). With the paper's
   softmax a junction into a skill with a single initial component (translate, attach, insert) cannot
@@ -125,8 +127,8 @@ SKILLS: tuple[SkillSpec, ...] = (
 QUICK_DEMONSTRATIONS = {"grasp": 8, "re_orient": 4, "translate": 2, "attach": 2, "drop": 6, "pick": 2, "insert": 2}
 """Demonstrations per skill of a ``quick`` run (two per instance): a smoke test of the pipeline, not the paper."""
 
-LEARNING_OPTIONS = LearningOptions(feature_scaling="block")
-"""Passed to :meth:`Skill.learn` (module docstring)."""
+LEARNING_OPTIONS = LearningOptions()
+"""Passed to :meth:`Skill.learn` (module docstring): the defaults (B found, branch-aware initialization)."""
 
 
 @dataclass(frozen=True)
@@ -290,8 +292,7 @@ def learn(spec: SkillSpec, demos: Sequence[Demonstration], seed: int) -> tuple[S
     t(Γ) is measured by learning the condition models once more from the decoded sequences (Skill.learn
     does both in one call); t(Θ) is the rest."""
     start = time.perf_counter()
-    skill = Skill.learn(spec.name, demos, spec.frames, spec.components, seed=seed, branches=spec.branches,
-                        options=LEARNING_OPTIONS)
+    skill = Skill.learn(spec.name, demos, spec.frames, spec.components, seed=seed, options=LEARNING_OPTIONS)
     total = time.perf_counter() - start
     sequences = skill.training.sequences
     start = time.perf_counter()
@@ -753,7 +754,7 @@ def _tables(records: dict[str, SkillRecord], composed: dict, reproduction: dict,
     for name, r in records.items():
         s = r.spec
         table1.append({"skill": name, "M": len(r.demonstrations), "M_paper": s.demonstrations,
-                       "K": r.skill.model.n_components, "K_paper": s.components, "B": len(r.final_of_label),
+                       "K": r.skill.model.n_components, "K_paper": s.components, "B": r.skill.info["branches"],
                        "B_paper": s.branches, "TP": list(s.frames), "TP_paper": list(s.paper_frames),
                        "t_theta": r.theta_seconds, "t_gamma": r.gamma_seconds, "t_theta_paper": s.paper_seconds[0],
                        "t_gamma_paper": s.paper_seconds[1], "t_demonstrations": r.demo_seconds, "cached": r.cached})

@@ -97,8 +97,9 @@ class Skill(archive.Archived):
         return self.model.frames
 
     @classmethod
-    def learn(cls, name: str, demonstrations: Sequence[Demonstration], frames: Sequence[str], n_components: int,
-              seed: int = 0, branches: int = 1, options: LearningOptions = LearningOptions(),
+    def learn(cls, name: str, demonstrations: Sequence[Demonstration], frames: Sequence[str],
+              n_components: int | None = None, seed: int = 0, branches: int | None = None,
+              options: LearningOptions = LearningOptions(),
               on_iteration: Callable[[int, float], None] | None = None) -> Skill:
         """Learn the TP-HSMM of a skill from demonstrations (docs/theory.md §6), then its condition models Γ from the
         demonstrations' first and last states and decoded component sequences (§7).
@@ -108,11 +109,16 @@ class Skill(archive.Archived):
             demonstrations: at least one :class:`Demonstration`; all must share ``dt`` and hold every
                 object frame.
             frames: task parameters TP_a: object names, ``"r"`` (robot start pose), ``"g"`` (world).
-            n_components: K.
+            n_components: K; None chooses K by BIC (:func:`skillseq.models.learning.learn_tphsmm`).
             seed: seeds every random choice (same seed, same model).
-            branches: number of skill instances B (1: k-bins initialization, > 1: k-means++).
+            branches: number of skill instances B; None finds B from the demonstrations' end poses in the
+                frames (:func:`skillseq.models.model_selection.find_branches`).
             options: EM's limits, variance floors and initialization (:class:`LearningOptions`).
             on_iteration: progress callback ``(iteration, log_likelihood)``.
+
+        ``info`` records what was asked and found: ``n_components_requested`` and ``branches_requested``
+        (None: chosen), ``branches`` (B learned), the branch candidates with their BIC and separation and
+        the ``(K, BIC)`` pairs tried, when chosen.
         """
         validation.text(name, "name", empty=False)
         demonstrations = _checked_demonstrations(demonstrations)
@@ -128,9 +134,16 @@ class Skill(archive.Archived):
         local_points = [local_trajectories(demo, frames) for demo in demonstrations]
         training = learn_tphsmm(local_points, frames, n_components, seed=seed, branches=branches, skill_name=name,
                                 options=options, on_iteration=on_iteration)
-        info = {"n_demonstrations": len(demonstrations), "n_components_requested": int(n_components),
-                "branches": int(branches), "seed": int(seed),
+        selection = training.branches
+        info = {"n_demonstrations": len(demonstrations),
+                "n_components_requested": None if n_components is None else int(n_components),
+                "branches_requested": None if branches is None else int(branches),
+                "branches": int(selection.n_branches), "seed": int(seed),
                 "labels": sorted({demo.label for demo in demonstrations if demo.label is not None})}
+        if selection.candidates:
+            info["branch_candidates"] = [candidate.as_dict() for candidate in selection.candidates]
+        if training.component_scores:
+            info["component_bic"] = [[k, score] for k, score in training.component_scores]
         conditions = learn_conditions([demo.state_at(0) for demo in demonstrations],
                                       [demo.state_at(-1) for demo in demonstrations],
                                       [sequence[0] for sequence in training.sequences],
@@ -290,15 +303,19 @@ def local_trajectories(demo: Demonstration, frames: Sequence[str]) -> np.ndarray
     return np.stack([frame_ops.to_local(demo.frame_pose(name, 0), demo.robot) for name in frames], axis=1)
 
 
-def _checked_frames(frames: Sequence[str], demonstrations: Sequence[Demonstration], n_components: int,
-                    branches: int) -> tuple[str, ...]:
+def _checked_frames(frames: Sequence[str], demonstrations: Sequence[Demonstration], n_components: int | None,
+                    branches: int | None) -> tuple[str, ...]:
     if isinstance(frames, str):
         frames = [frames]
     frames = validation.names(frames, "frames", noun="a frame")
     if not frames:
         raise InvalidInput("frames: a skill needs at least one frame (an object name, 'r' or 'g')")
-    n_components = validation.integer(n_components, "n_components", 1, MAX_COMPONENTS)
-    validation.integer(branches, f"branches (1..n_components={n_components})", 1, n_components)
+    if n_components is not None:
+        n_components = validation.integer(n_components, "n_components", 1, MAX_COMPONENTS)
+    if branches is not None:
+        largest = len(demonstrations) if n_components is None else min(n_components, len(demonstrations))
+        validation.integer(branches, f"branches (1..{largest}: at most the components and the demonstrations)",
+                           1, max(largest, 1))
     for index, demo in enumerate(demonstrations):
         missing = [name for name in frames if name not in RESERVED_FRAMES and name not in demo.objects]
         if missing:

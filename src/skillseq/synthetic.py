@@ -36,6 +36,19 @@ SIDE = ApproachInstance("side", _pose((-0.12, 0.0, 0.04), (0.0, np.pi / 2, 0.0))
 OPEN_WIDTH, CLOSED_WIDTH = 0.08, 0.0
 
 
+def turned(instance: ApproachInstance, yaw: float, name: str) -> ApproachInstance:
+    """``instance`` turned by ``yaw`` (rad) about the object's z axis, renamed."""
+    turn = np.array([0.0, 0.0, 0.0, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+    return ApproachInstance(name, frames.compose(turn, instance.pregrasp), frames.compose(turn, instance.grasp))
+
+
+# Side approaches from the object's +y and −y sides (the side approach comes from −x).
+FLAT_LEFT = turned(SIDE, np.pi / 2, "flat-left")
+FLAT_RIGHT = turned(SIDE, -np.pi / 2, "flat-right")
+INSTANCES = (TOP, SIDE, FLAT_LEFT, FLAT_RIGHT)
+"""Four instances of reaching the object, as the paper's grasp (top, side and two flat grasps)."""
+
+
 def minimum_jerk(n_samples: int) -> np.ndarray:
     """Minimum-jerk phase ``10s³ − 15s⁴ + 6s⁵`` on ``n_samples`` points of [0, 1], shape ``(n_samples,)``."""
     s = np.linspace(0.0, 1.0, n_samples)
@@ -88,17 +101,18 @@ def approach_trajectory(start: np.ndarray, object_pose: np.ndarray, instance: Ap
 
 def approach_demonstrations(n_demonstrations: int, instances: tuple[ApproachInstance, ...] = (TOP,),
                             seed: int = 0, n_samples: int = 100, object_name: str = "cap",
-                            dt: float = 0.02) -> list[Demonstration]:
+                            dt: float = 0.02, max_yaw: float = np.pi / 3) -> list[Demonstration]:
     """Demonstrations of reaching ``object_name`` (instances cycled in turn), seeded.
 
-    Each demonstration has ``n_samples ± 20%`` samples, a random object pose and a random start.
+    Each demonstration has ``n_samples ± 20%`` samples, a random object pose (yaw uniform in
+    ±``max_yaw``) and a random start.
     """
     rng = np.random.default_rng(seed)
     demonstrations = []
     for index in range(n_demonstrations):
         instance = instances[index % len(instances)]
         length = int(round(n_samples * rng.uniform(0.8, 1.2)))
-        object_pose = random_object_pose(rng)
+        object_pose = random_object_pose(rng, max_yaw=max_yaw)
         robot = approach_trajectory(random_start_state(rng), object_pose, instance, length, rng)
         demonstrations.append(Demonstration(robot=robot, objects={object_name: object_pose}, dt=dt,
                                             label=instance.name))

@@ -69,28 +69,35 @@ def forward_backward(log_emission: np.ndarray, lengths: np.ndarray, init: np.nda
 
 
 class _Edges:
-    """The nonzero entries of a transition matrix, grouped by destination, for exact log-space products."""
+    """The nonzero entries of a transition matrix, grouped by destination, for exact log-space products.
+
+    Every destination's incoming edges are padded to the largest in-degree D (padding weighs −inf), so
+    one step is a gather ``(M, K, D)``, a max and a sum over D: a few array operations per time step
+    whatever the structure (a left-right chain has D = 2, a dense matrix D = K)."""
 
     def __init__(self, matrix: np.ndarray) -> None:
         target, source = np.nonzero(matrix.T)          # sorted by destination, then source
         self.source, self.target = source, target
         self.log_weight = np.log(matrix[source, target])
-        self.destinations, self.starts = np.unique(target, return_index=True)
-        self.group = np.repeat(np.arange(len(self.starts)), np.diff(np.append(self.starts, len(target))))
         self.n_states = matrix.shape[0]
+        in_degree = np.bincount(target, minlength=self.n_states)
+        width = max(int(in_degree.max(initial=0)), 1)
+        slot = np.arange(len(target)) - np.concatenate([[0], np.cumsum(in_degree)])[target]
+        self.padded_source = np.zeros((self.n_states, width), dtype=int)
+        self.padded_weight = np.full((self.n_states, width), -np.inf)
+        self.padded_source[target, slot] = source
+        self.padded_weight[target, slot] = self.log_weight
 
     def propagate(self, log_values: np.ndarray) -> np.ndarray:
         """``log(exp(v) @ A)`` row-wise for ``v (M, K)``: each destination is shifted by its own largest
         term, so no reachable term underflows (a per-row shift would lose states whose mass is below
         e⁻⁷⁴⁵ of the row's maximum, although later emissions can make them likely again)."""
-        terms = log_values[:, self.source] + self.log_weight                  # (M, E)
-        peak = np.maximum.reduceat(terms, self.starts, axis=1)
-        peak[~np.isfinite(peak)] = 0.0
-        summed = np.add.reduceat(np.exp(terms - peak[:, self.group]), self.starts, axis=1)
-        result = np.full((log_values.shape[0], self.n_states), -np.inf)
+        terms = log_values[:, self.padded_source] + self.padded_weight                 # (M, K, D)
+        peak = terms.max(axis=2)
+        finite = np.isfinite(peak)
+        shift = np.where(finite, peak, 0.0)
         with np.errstate(divide="ignore"):
-            result[:, self.destinations] = np.log(summed) + peak
-        return result
+            return np.where(finite, np.log(np.exp(terms - shift[..., None]).sum(axis=2)) + shift, -np.inf)
 
 
 def viterbi(log_emission: np.ndarray, init: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, float]:

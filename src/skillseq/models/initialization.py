@@ -141,3 +141,34 @@ def _lloyd(features: np.ndarray, centers: np.ndarray, max_iterations: int) -> tu
         centers[active] = (sums / sizes[:, None]).reshape(len(active), n_clusters, -1)
     inertia = np.sum((features[None] - centers[np.arange(n_runs)[:, None], labels]) ** 2, axis=(1, 2))
     return labels, inertia
+
+
+MIN_COMPONENTS_PER_BRANCH = 2
+"""Fewest components a branch gets from :func:`allot_components` (a motion and its final dwell)."""
+
+
+def allot_components(branch_sizes: Sequence[int], n_components: int,
+                     minimum: int = MIN_COMPONENTS_PER_BRANCH) -> np.ndarray:
+    """Components per branch ``(B,)``: proportional to the branch's demonstrations (largest remainders),
+    at least ``minimum`` each (fewer only when K < B·minimum), summing to K."""
+    sizes = np.asarray(branch_sizes, dtype=float)
+    n_branches = len(sizes)
+    if n_components < n_branches:
+        raise InvalidInput(f"n_components: {n_components} components cannot hold {n_branches} branches")
+    floor = min(minimum, n_components // n_branches)
+    spare = n_components - floor * n_branches
+    share = spare * sizes / sizes.sum()
+    allotment = floor + np.floor(share).astype(int)
+    remainder = n_components - allotment.sum()
+    # largest remainders first; ties go to the earlier branch
+    allotment[np.argsort(-(share - np.floor(share)), kind="stable")[:remainder]] += 1
+    return allotment
+
+
+def branch_kbins_labels(lengths: Sequence[int], branch_of_demo: Sequence[int], allotment: Sequence[int]) -> np.ndarray:
+    """k-bins within branches: a demonstration of branch b is cut into ``allotment[b]`` equal time slices,
+    slice j going to component ``offset_b + j`` (branch b owns the components ``offset_b ..
+    offset_b + allotment[b] − 1``, its last one ending every one of its demonstrations). Shape ``(N,)``."""
+    offsets = np.concatenate([[0], np.cumsum(allotment)])
+    labels = [offsets[b] + kbins_labels([length], int(allotment[b])) for length, b in zip(lengths, branch_of_demo)]
+    return np.concatenate(labels)

@@ -1,7 +1,11 @@
 """Learning a TP-HSMM from demonstrations in several frames (docs/theory.md §6.3–§6.5).
 
-1. Initialize hard assignments (k-bins for one branch, k-means++ for several; :mod:`.initialization`)
-   and per-frame Gaussians from them.
+0. Unless given, find the skill instances B from the demonstrations' end poses and choose K by BIC
+   (:mod:`.selection`).
+1. Initialize hard assignments and per-frame Gaussians from them: k-bins for one branch; for several,
+   each instance's demonstrations get their own left-right chain (k-bins within the instance, components
+   allotted in proportion to its demonstrations, the chain's last component ending them all), or
+   k-means++ on all samples (``initialization="kmeans"``; :mod:`.initialization`).
 2. TP-HMM Baum–Welch in log space; the emission of component k is the product over frames,
    ``log b_k(t) = Σ_p log N_M(ξ_t^(p) | μ_k^(p), Σ_k^(p))``; M-step with weighted Karcher means.
 3. Viterbi-decode every demonstration, run-length encode it, and count initial components,
@@ -11,6 +15,7 @@
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -20,7 +25,9 @@ import numpy as np
 from skillseq import validation
 from skillseq.errors import InvalidInput, NotEnoughData
 from skillseq.models import hmm
-from skillseq.models.initialization import FEATURE_SCALINGS, kbins_labels, kmeans_labels, sample_features
+from skillseq.models.initialization import (FEATURE_SCALINGS, allot_components, branch_kbins_labels, kmeans_labels,
+                                             sample_features)
+from skillseq.models.model_selection import BranchSelection, bic, find_branches, partition
 from skillseq.models.tphsmm import MIN_DURATION_STD, TPHSMM, Provenance
 from skillseq.stats import gaussian
 
@@ -30,6 +37,9 @@ DEFAULT_MIN_DURATION_STD = 2.0
 MAX_ITERATIONS = 100_000
 """Largest ``max_iterations`` of EM accepted."""
 
+
+INITIALIZATIONS = ("branches", "kmeans")
+"""Initializations of a multi-branch skill (see :class:`LearningOptions`)."""
 
 TRANSITION_FLOOR = 1e-8
 """HMM transitions below this are set to 0 after each M-step (rows renormalized)."""
@@ -51,12 +61,17 @@ class LearningResult:
         log_likelihoods: ``(I,)`` total log-likelihood Σ_m log p(ξ^m) after each E-step.
         sequences: decoded component sequence ``(T_m,)`` of every demonstration (indices of ``model``).
         converged: whether the relative log-likelihood gain fell below the tolerance.
+        branches: the instances (B and the instance of every demonstration; the candidates tried when
+            B was not given).
+        component_scores: ``(K, BIC)`` of every K tried when K was not given, else empty.
     """
 
     model: TPHSMM
     log_likelihoods: np.ndarray
     sequences: tuple[np.ndarray, ...]
     converged: bool
+    branches: BranchSelection | None = None
+    component_scores: tuple[tuple[int, float], ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,14 +83,19 @@ class LearningOptions:
             ``max_iterations``.
         regularization: per tangent coordinate variance floor ``(7,)``.
         min_duration_std: σ_min of the durations, in steps.
-        feature_scaling: ``"column"`` or ``"block"``, how the k-means++ features of a multi-branch skill are
-            scaled (:func:`skillseq.models.initialization.sample_features`).
+        initialization: for B > 1, ``"branches"`` (the demonstrations are partitioned into B instances by
+            their end poses, each instance gets its own left-right chain of components by k-bins, sized in
+            proportion to its demonstrations) or ``"kmeans"`` (k-means++ on all samples, every transition
+            allowed).
+        feature_scaling: ``"column"`` or ``"block"``, how the k-means++ features of ``initialization="kmeans"``
+            are scaled (:func:`skillseq.models.initialization.sample_features`).
     """
 
     max_iterations: int = 100
     tol: float = 1e-5
     regularization: np.ndarray = field(default_factory=lambda: gaussian.TRAJECTORY_REGULARIZATION.copy())
     min_duration_std: float = DEFAULT_MIN_DURATION_STD
+    initialization: str = "branches"
     feature_scaling: str = "column"
 
     def __post_init__(self) -> None:
@@ -88,62 +108,177 @@ class LearningOptions:
                                f"covariance could not be saved and loaded), got {regularization.tolist()}")
         object.__setattr__(self, "regularization", regularization)
         validation.real(self.min_duration_std, "min_duration_std (steps)", MIN_DURATION_STD, validation.MAX_HORIZON)
+        if not isinstance(self.initialization, str) or self.initialization not in INITIALIZATIONS:
+            raise InvalidInput(f"initialization: expected one of {list(INITIALIZATIONS)}, got {self.initialization!r}")
         if not isinstance(self.feature_scaling, str) or self.feature_scaling not in FEATURE_SCALINGS:
             raise InvalidInput(f"feature_scaling: expected one of {list(FEATURE_SCALINGS)}, got {self.feature_scaling!r}")
 
-def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_components: int, *, seed: int = 0,
-                 branches: int = 1, options: LearningOptions = LearningOptions(), skill_name: str = "",
+
+
+def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_components: int | None = None, *,
+                 seed: int = 0, branches: int | None = None, options: LearningOptions = LearningOptions(),
+                 skill_name: str = "",
                  on_iteration: Callable[[int, float], None] | None = None) -> LearningResult:
     """Learn Θ from demonstrations already expressed in every frame.
 
     Args:
         local_points: per demonstration, ``(T_m, P, 8)``: sample t seen from frame p, ``f_{X_p}⁻¹(ξ_t)``.
         frames: the P frame names, in the order of axis 1.
-        n_components: K.
-        seed: seeds the k-means++ initialization (k-bins is deterministic).
-        branches: number of skill instances B; 1 selects k-bins, more select k-means++.
-        options: EM's limits, the variance floors and the initialization's feature scaling.
+        n_components: K; None chooses it by BIC over :data:`COMPONENTS_PER_BRANCH` components per branch.
+        seed: seeds every random choice (k-means starts; k-bins is deterministic).
+        branches: number of skill instances B; None finds it from the demonstrations' end poses
+            (:func:`skillseq.models.model_selection.find_branches`). B = 1 selects k-bins.
+        options: EM's limits, the variance floors and the multi-branch initialization.
         on_iteration: called with (iteration, log-likelihood) after each E-step (progress display).
     Raises:
         InvalidInput: an option of the wrong type or out of range, naming it.
         NotEnoughData: fewer samples than components.
     """
-    n_components = validation.integer(n_components, "n_components", 1)
+    if n_components is not None:
+        n_components = validation.integer(n_components, "n_components", 1)
     seed = validation.seed(seed)
-    branches = validation.integer(branches, f"branches (1..n_components={n_components})", 1, n_components)
+    if branches is not None:
+        largest = len(local_points) if n_components is None else min(n_components, len(local_points))
+        branches = validation.integer(branches, f"branches (1..{largest}: at most the components and the "
+                                      f"demonstrations)", 1, max(largest, 1))
     if not isinstance(options, LearningOptions):
         raise InvalidInput(f"options: expected a LearningOptions, got {type(options).__name__}")
     if on_iteration is not None and not callable(on_iteration):
         raise InvalidInput(f"on_iteration: expected a callable or None, got {type(on_iteration).__name__}")
     max_iterations, tol, regularization = options.max_iterations, options.tol, options.regularization
     min_duration_std, feature_scaling = options.min_duration_std, options.feature_scaling
+    initialization = options.initialization
     lengths = np.array([len(points) for points in local_points])
-    if lengths.sum() < n_components:
+    if n_components is not None and lengths.sum() < n_components:
         raise NotEnoughData(f"{lengths.sum()} samples in {len(lengths)} demonstrations are fewer than "
                             f"the {n_components} components requested")
-    if branches == 1 and lengths.min() < n_components:
+    if branches is None:
+        selection = find_branches(local_points, seed=seed)
+    elif branches > 1 and initialization == "branches":
+        selection = partition(local_points, branches, seed=seed)
+    else:
+        selection = BranchSelection(branches, np.zeros(len(lengths), dtype=int))
+    n_branches = selection.n_branches
+    if n_branches == 1 and n_components is not None and lengths.min() < n_components:
         raise NotEnoughData(f"demonstration {int(np.argmin(lengths))} has {lengths.min()} samples, fewer than "
                             f"the {n_components} components (k-bins needs one sample per component)")
     stacked = np.concatenate(local_points)                              # (N, P, 8)
     by_frame = np.ascontiguousarray(np.swapaxes(stacked, 0, 1))           # (P, N, 8)
-    if branches == 1:
-        labels = kbins_labels(lengths, n_components)
-        mean_length = lengths.mean()
-        step = min(n_components / mean_length, 1.0)
-        trans = np.diag(np.full(n_components, 1.0 - step)) + np.diag(np.full(n_components - 1, step), 1)
-        trans[-1, -1] = 1.0
-        init = np.eye(n_components)[0]
-    else:
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    fit = functools.partial(_fit_em, by_frame, lengths, offsets, regularization=regularization,
+                            max_iterations=max_iterations, tol=tol, on_iteration=on_iteration)
+    if n_branches > 1 and initialization == "kmeans":
+        if n_components is None:
+            raise InvalidInput("n_components: initialization='kmeans' needs a given number of components")
         features = sample_features(local_points, feature_scaling)
         labels = kmeans_labels(features, n_components, np.random.default_rng(seed))
-        trans = np.full((n_components, n_components), 1.0 / n_components)
-        init = np.full(n_components, 1.0 / n_components)
-    hard = np.eye(n_components)[labels].T                               # (K, N)
-    means, covariances = _fit_components(by_frame, hard, None, regularization)
+        em = fit(labels, np.full(n_components, 1.0 / n_components),
+                 np.full((n_components, n_components), 1.0 / n_components))
+        scores = ()
+    elif n_components is not None:
+        em = fit(*_chains(lengths, selection.labels, n_branches, n_components))
+        scores = ()
+    else:
+        em, scores = _select_components(fit, lengths, selection.labels, n_branches, len(frames))
+    if not em.converged:
+        warnings.warn(f"EM stopped after {max_iterations} iterations before converging", LearningWarning, stacklevel=2)
+    sequences = [hmm.viterbi(em.log_emission[m, :length], em.init, em.trans)[0] for m, length in enumerate(lengths)]
+    model, sequences = _hsmm_from_sequences(sequences, frames, em.means, em.covariances, lengths, min_duration_std,
+                                            skill_name)
+    return LearningResult(model=model, log_likelihoods=np.array(em.history), sequences=tuple(sequences),
+                          converged=em.converged, branches=selection, component_scores=scores)
 
-    offsets = np.concatenate([[0], np.cumsum(lengths)])
-    history, converged = [], False
-    for iteration in range(max_iterations):
+
+COMPONENTS_PER_BRANCH = (3, 5, 8, 12, 16)
+"""Components per branch tried when K is not given (K = B times this, allotted by
+:func:`skillseq.models.initialization.allot_components`), in order; the search stops after BIC rose
+twice in a row."""
+
+SELECTION_ITERATIONS = 10
+"""EM iterations of every candidate K before BIC compares them; the chosen one then runs to convergence."""
+
+
+@dataclass(frozen=True)
+class _EM:
+    """The state at the end of EM: Gaussians, Markov chain, log-likelihood history, last emissions."""
+
+    means: np.ndarray
+    covariances: np.ndarray
+    init: np.ndarray
+    trans: np.ndarray
+    history: list[float]
+    converged: bool
+    log_emission: np.ndarray
+
+
+def _chains(lengths: np.ndarray, branch_of_demo: np.ndarray, n_branches: int,
+            n_components: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Initial labels ``(N,)``, π and a of one left-right chain per branch (k-bins within branches).
+
+    Branch b's chain advances with probability ``min(K_b / T̄_b, 1)`` per step (T̄_b: its mean
+    demonstration length) and ends in a component of its own that only its demonstrations' last slices
+    start in; π puts each branch's share of the demonstrations on its first component."""
+    sizes = np.bincount(branch_of_demo, minlength=n_branches)
+    allotment = allot_components(sizes, n_components) if n_branches > 1 else np.array([n_components])
+    labels = branch_kbins_labels(lengths, branch_of_demo, allotment)
+    init = np.zeros(n_components)
+    trans = np.zeros((n_components, n_components))
+    start = 0
+    for b, size in enumerate(allotment):
+        step = min(size / lengths[branch_of_demo == b].mean(), 1.0)
+        chain = np.arange(start, start + size)
+        trans[chain, chain] = 1.0 - step
+        trans[chain[:-1], chain[1:]] = step
+        trans[chain[-1], chain[-1]] = 1.0
+        init[start] = sizes[b] / len(lengths)
+        start += size
+    return labels, init, trans
+
+
+def _select_components(fit: Callable[..., _EM], lengths: np.ndarray, branch_of_demo: np.ndarray, n_branches: int,
+                       n_frames: int) -> tuple[_EM, tuple[tuple[int, float], ...]]:
+    """Fit K = B·c for c in :data:`COMPONENTS_PER_BRANCH` (while every demonstration has ≥ K_b samples)
+    and keep the lowest BIC (:func:`skillseq.models.model_selection.bic`); returns it and every ``(K, BIC)``."""
+    fits, scores = [], []
+    n_samples = int(lengths.sum())
+    for per_branch in COMPONENTS_PER_BRANCH:
+        n_components = per_branch * n_branches
+        if n_components > lengths.min() or n_components > n_samples:
+            break
+        em = fit(*_chains(lengths, branch_of_demo, n_branches, n_components), iterations=SELECTION_ITERATIONS)
+        n_edges = int(np.count_nonzero(em.trans) - np.count_nonzero(np.diag(em.trans)))
+        scores.append((n_components, bic(em.history[-1], n_components, n_frames, n_edges,
+                                         int(np.count_nonzero(em.init)), n_samples)))
+        fits.append(em)
+        if len(scores) >= 3 and scores[-1][1] > scores[-2][1] > scores[-3][1]:
+            break
+    if not fits:
+        raise NotEnoughData(f"demonstrations of {lengths.min()} samples are too short for "
+                            f"{COMPONENTS_PER_BRANCH[0]} components per branch")
+    best = int(np.argmin([score for _, score in scores]))
+    chosen = fits[best]
+    if not chosen.converged:
+        chosen = fit(None, chosen.init, chosen.trans, start=chosen)
+    return chosen, tuple((k, float(round(score, 2))) for k, score in scores)
+
+
+def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labels: np.ndarray | None,
+            init: np.ndarray, trans: np.ndarray, *, regularization: np.ndarray, max_iterations: int, tol: float,
+            on_iteration: Callable[[int, float], None] | None, iterations: int | None = None,
+            start: _EM | None = None) -> _EM:
+    """TP-HMM Baum–Welch from hard ``labels (N,)`` and an initial chain (module docstring, step 2), or
+    continued from ``start``; at most ``iterations`` E-steps when given (else ``max_iterations`` in all)."""
+    n_components = len(init)
+    if start is None:
+        hard = np.eye(n_components)[labels].T                           # (K, N)
+        means, covariances = _fit_components(by_frame, hard, None, regularization)
+        history = []
+    else:
+        # ``start`` ended with an M-step (it ran out of iterations): its parameters are the next E-step's
+        means, covariances, history = start.means, start.covariances, list(start.history)
+    converged = False
+    budget = max_iterations - len(history) if iterations is None else iterations
+    for iteration in range(len(history), len(history) + max(budget, 1)):
         log_emission = _padded_emissions(by_frame, means, covariances, offsets)
         posteriors = hmm.forward_backward(log_emission, lengths, init, trans)
         history.append(float(posteriors.log_likelihood.sum()))
@@ -155,14 +290,9 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         init, trans = _update_markov_chain(posteriors, init, trans)
         weights = np.concatenate([posteriors.gamma[m, :length] for m, length in enumerate(lengths)]).T  # (K, N)
         means, covariances = _fit_components(by_frame, weights, (means, covariances), regularization)
-    if not converged:
-        warnings.warn(f"EM stopped after {max_iterations} iterations before converging", LearningWarning, stacklevel=2)
-
-    log_emission = _padded_emissions(by_frame, means, covariances, offsets)
-    sequences = [hmm.viterbi(log_emission[m, :length], init, trans)[0] for m, length in enumerate(lengths)]
-    model, sequences = _hsmm_from_sequences(sequences, frames, means, covariances, lengths, min_duration_std, skill_name)
-    return LearningResult(model=model, log_likelihoods=np.array(history), sequences=tuple(sequences),
-                          converged=converged)
+    else:
+        log_emission = _padded_emissions(by_frame, means, covariances, offsets)
+    return _EM(means, covariances, init, trans, history, converged, log_emission)
 
 
 def _padded_emissions(by_frame: np.ndarray, means: np.ndarray, covariances: np.ndarray,
