@@ -90,7 +90,7 @@ def cascade(first: Structure, second: Structure) -> Structure:
     return Structure(offset, tuple(edges), first.initial, tuple(final), first.path_length + second.path_length)
 
 
-def make_case(name: str, structure: Structure, n_steps: int, dur_sigma: float, rng: np.random.Generator) -> Case:
+def make_case(name: str, structure: Structure, n_steps: int, duration_std: float, rng: np.random.Generator) -> Case:
     """Random transition weights on the structure's edges, exits at its final components, durations
     μ_D = T / path length, emissions (log-densities) only at the first and last step."""
     n = structure.n_components
@@ -105,7 +105,7 @@ def make_case(name: str, structure: Structure, n_steps: int, dur_sigma: float, r
     init = np.zeros(n)
     init[list(structure.initial)] = 1.0 / len(structure.initial)
     mean = n_steps / structure.path_length
-    log_duration = duration_log_pmf(rng.uniform(0.8, 1.2, n) * mean, np.full(n, dur_sigma), n_steps)
+    log_duration = duration_log_pmf(rng.uniform(0.8, 1.2, n) * mean, np.full(n, duration_std), n_steps)
     log_emission = np.zeros((n_steps, n))
     log_emission[0] = -0.5 * rng.chisquare(7, n) - 6.43    # like log N of a 7-D tangent vector
     log_emission[-1] = -0.5 * rng.chisquare(7, n) - 6.43
