@@ -78,10 +78,10 @@ def main() -> None:
         counts.update({key: getattr(selection.counts, key) for key in selection.counts.__dataclass_fields__})
         expected = rule_names(cap_state, defective)
         best = selection[0].names if len(selection) else None
-        gap = selection[0].score - selection[1].score if len(selection) > 1 else None
+        gap = selection[0].log_likelihood - selection[1].log_likelihood if len(selection) > 1 else None
         rows.append({"seed": seed, "cap_state": cap_state.value, "defective": defective, "rule": list(expected),
                      "selected": list(best) if best else None, "agree": best == expected,
-                     "candidates": [["·".join(c.names), round(c.score, 2)] for c in selection[:3]], "gap": gap,
+                     "candidates": [["·".join(c.names), round(c.log_likelihood, 2)] for c in selection[:3]], "gap": gap,
                      "seconds": seconds[-1]})
     agree = sum(row["agree"] for row in rows)
     warm = np.array(seconds[1:])

@@ -48,7 +48,7 @@ def test_the_cap_on_the_plate_needs_grasp_then_place(library: ss.SkillLibrary, s
     selection = library.select(state, plate_goal(state), max_length=3)
     assert len(selection) >= 1
     assert selection[0].names == ("grasp", "place")
-    scores = [candidate.score for candidate in selection]
+    scores = [candidate.log_likelihood for candidate in selection]
     assert scores == sorted(scores, reverse=True)
     best = selection[0]
     assert best.task.names == ("grasp", "place")
@@ -89,7 +89,7 @@ def test_identical_skills_cannot_be_told_apart(library: ss.SkillLibrary) -> None
     twins = ss.SkillLibrary([grasp, replace(grasp, name="grasp_twin"), place_skill()])
     state = pick_place.random_situation(np.random.default_rng(11))
     selection = twins.select(state, plate_goal(state), max_length=2)
-    scores = {candidate.names: candidate.score for candidate in selection}
+    scores = {candidate.names: candidate.log_likelihood for candidate in selection}
     assert ("grasp", "place") in scores and ("grasp_twin", "place") in scores
     assert scores["grasp", "place"] == pytest.approx(scores["grasp_twin", "place"], abs=1e-9)
 
@@ -104,7 +104,7 @@ def test_a_robot_goal_scores_no_better_than_the_unpruned_plan(library: ss.SkillL
     np.testing.assert_allclose(best.robot_goal, goal)
     # pruning removes paths, it never adds any: the score is at most the whole composed model's plan
     plan = best.task.plan(state, goal=goal)
-    assert best.score <= plan.log_likelihood + 1e-6 * abs(plan.log_likelihood)   # the product iterates to 1e-9
+    assert best.log_likelihood <= plan.log_likelihood + 1e-6 * abs(plan.log_likelihood)   # the product iterates to 1e-9
     assert best.goal_log_likelihood == 0.0
 
 

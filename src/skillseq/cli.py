@@ -328,7 +328,7 @@ def _select(arguments: argparse.Namespace) -> int:
     print("| rank | sequence | score | goal log-likelihood | K |")
     print("|---|---|---|---|---|")
     for rank, candidate in enumerate(selection[:arguments.show], start=1):
-        print(f"| {rank} | {' '.join(candidate.names)} | {candidate.score:.2f} | {candidate.goal_log_likelihood:.2f} "
+        print(f"| {rank} | {' '.join(candidate.names)} | {candidate.log_likelihood:.2f} | {candidate.goal_log_likelihood:.2f} "
               f"| {candidate.task.model.n_components} |")
     return 0
 

@@ -2,7 +2,7 @@
 
     candidates = select_sequence(skills, state, Goal(objects={"cap": ObjectGoal(container, 0.05)}))
     best = candidates[0]
-    best.names, best.score            # ("grasp", "drop"), log-likelihood (below)
+    best.names, best.log_likelihood   # ("grasp", "drop"), the score (below)
     best.task.plan(state, goal=best.robot_goal)
 
 In the paper the user gives the sequence a*. Here a best-first enumeration over sequences of the library's
@@ -110,7 +110,8 @@ class Candidate:
 
     Attributes:
         names: the skills' names in order.
-        score: ``plan_log_likelihood`` (which includes the object-goal terms; module docstring).
+        log_likelihood: the score, ``plan_log_likelihood`` (which includes the object-goal terms; module
+            docstring).
         task: the composed :class:`Task`, ready to plan or execute.
         goal_log_likelihood: the object-goal part of the score at the plan's final component (0 without).
         final_component: the composed model's component s*_T.
@@ -120,7 +121,7 @@ class Candidate:
     """
 
     names: tuple[str, ...]
-    score: float
+    log_likelihood: float
     task: Task
     goal_log_likelihood: float
     final_component: int
@@ -353,8 +354,8 @@ class SkillLibrary:
                 counts["infeasible"] += 1
                 continue
             candidates.append(candidate)
-            best = max(best, candidate.score)
-        candidates.sort(key=lambda c: -c.score)
+            best = max(best, candidate.log_likelihood)
+        candidates.sort(key=lambda c: -c.log_likelihood)
         return Selection(tuple(candidates), SearchCounts(**counts))
 
     # ---------------------------------------------------------------------------------------------
@@ -479,7 +480,7 @@ class SkillLibrary:
         path = keep[result.path]
         final = int(path[-1])
         robot_goal = goal.robot if goal.robot is not None else node.live[final].robot
-        return Candidate(names=node.names, score=float(result.log_likelihood), task=node.task,
+        return Candidate(names=node.names, log_likelihood=float(result.log_likelihood), task=node.task,
                          goal_log_likelihood=float(reached[final]), final_component=final,
                          robot_goal=np.array(robot_goal, dtype=float), path=path)
 
