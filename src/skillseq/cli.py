@@ -4,10 +4,12 @@
     skillseq demos generate --skill grasp --count 35 --seed 0 --out DIR     (simulated cell)
     skillseq learn DEMOS --name grasp --frames cap --components 28 -o grasp.skill
     skillseq compose pick.skill insert.skill -o task.task
-    skillseq plan task.task --state state.json --goal goal.json
+    skillseq plan task.task --state state.json --goal goal.json [--out reference.csv|.npz]
     skillseq select grasp.skill drop.skill ... --state state.json --goal goal.json    choose the sequence
     skillseq run report/ --sequence a2 --seed 7 [--video run.mp4]     one Alg. 2 run in the simulated cell
-    skillseq show grasp.skill [--figure fig.png]    a summary (and figure) of a skill file
+    skillseq run --task T.task --state s.json --goal g.json [--objects objects.json]   any task in the cell
+    skillseq show grasp.skill [--figure fig.png]    a summary (and figure) of a skill or task file
+    skillseq --version
     skillseq record --robot 172.16.0.2 --duration 8 --objects objects.json -o grasp.demos --append
                                                     kinesthetic demonstrations on a Franka (franka extra)
 
@@ -109,6 +111,8 @@ def _output_folder(path: Path, option: str) -> Path:
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="skillseq", description="Learn object-centric skills from demonstrations "
                      "and sequence them into tasks (TP-HSMM, modified Viterbi, Riemannian LQT).")
+    from skillseq import __version__
+    parser.add_argument("--version", action="version", version=f"skillseq {__version__}")
     commands = parser.add_subparsers(title="commands", metavar="COMMAND")
 
     demo = commands.add_parser("demo", help="run the main demonstration job and print its tables")
@@ -181,6 +185,9 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--horizon", type=int, help="time steps (default: sum of the skills' mean lengths)")
     plan.add_argument("--unrestricted-end", action="store_true",
                       help="let s* end in any component, not only a final one of the last skill")
+    plan.add_argument("--out", type=Path, metavar="REFERENCE", help="also write the reference trajectory (the LQT "
+                      "through the plan, no re-observation) to this .csv or .npz file")
+    _tracking_arguments(plan)
     plan.set_defaults(run=_plan)
 
     select = commands.add_parser("select", help="choose the skill sequence that takes a state to a goal (ranked "
@@ -194,10 +201,17 @@ def _parser() -> argparse.ArgumentParser:
     select.add_argument("--show", type=int, default=5, help="candidates to print (default 5)")
     select.set_defaults(run=_select)
 
-    run = commands.add_parser("run", help="execute a task sequence once in the simulated cell (Alg. 2), with the "
-                              "skills and tasks of a `skillseq demo` report folder")
-    run.add_argument("report", type=Path, help="report folder written by `skillseq demo`")
-    run.add_argument("--sequence", required=True, help="a1, a1', a2 or a2'")
+    run = commands.add_parser("run", help="execute a task once in the simulated cell (Alg. 2): a sequence of a "
+                              "`skillseq demo` report folder, or any task file from a state")
+    run.add_argument("report", type=Path, nargs="?", help="report folder written by `skillseq demo` (with --sequence)")
+    run.add_argument("--sequence", help="a1, a1', a2 or a2' (with a report folder)")
+    run.add_argument("--task", type=Path, help="a .task file to execute instead (with --state)")
+    run.add_argument("--state", type=Path, help="JSON file of the initial system state: robot and object poses")
+    run.add_argument("--goal", type=Path, help="JSON file of the goal robot state (default: none)")
+    run.add_argument("--objects", type=Path, help="JSON file describing the state's own objects: {name: {\"shape\": "
+                     "box|cylinder|sphere|mjcf|frame, \"size\": [m], \"mjcf\": \"<geom .../>\", \"free\": bool, "
+                     "\"mass\": kg}}; objects not described become bare frames (docs/simulation.md)")
+    _tracking_arguments(run)
     run.add_argument("--seed", type=int, default=0, help="seed of the initial state and the perception noise")
     run.add_argument("--video", type=Path, help="write an MP4 of the run here")
     run.add_argument("--position-noise", type=float, help="perception noise RMS in metres (default 0.01)")
@@ -225,8 +239,8 @@ def _parser() -> argparse.ArgumentParser:
     record.add_argument("-o", "--output", type=Path, required=True, help=".demos file to write")
     record.set_defaults(run=_record)
 
-    show = commands.add_parser("show", help="print a summary of a skill file")
-    show.add_argument("skill", type=Path, help="a .skill file")
+    show = commands.add_parser("show", help="print a summary of a skill or task file")
+    show.add_argument("skill", type=Path, help="a .skill or .task file")
     show.add_argument("--figure", type=Path, metavar="PATH", help="also write the skill figure (components, HSMM "
                       "graph, durations; needs matplotlib) to this PNG")
     show.add_argument("--demos", type=Path, metavar="DEMOS", help="a .demos file or directory to draw in the figure")
@@ -291,11 +305,28 @@ def _compose(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def _tracking_arguments(parser: argparse.ArgumentParser) -> None:
+    from skillseq.planning.lqt import TrackingOptions
+    defaults = TrackingOptions()
+    parser.add_argument("--control-weight", type=float, default=defaults.control_weight,
+                        help=f"r of the LQT's control cost R = r I: larger is smoother and slower (default "
+                        f"{defaults.control_weight:g})")
+
+
+def _tracking(arguments: argparse.Namespace):
+    from skillseq.planning.lqt import TrackingOptions
+    return TrackingOptions(control_weight=arguments.control_weight)
+
+
 def _plan(arguments: argparse.Namespace) -> int:
+    from skillseq.export import FORMATS, plan_reference, write_reference
     from skillseq.task import Task
+    if arguments.out is not None and arguments.out.suffix.lower() not in FORMATS:
+        raise InvalidInput(f"--out: {arguments.out} must end in .csv or .npz")
     task = Task.load(arguments.task)
     state = read_state(arguments.state)
     goal = read_goal(arguments.goal) if arguments.goal is not None else None
+    tracking = _tracking(arguments)
     start = time.perf_counter()
     plan = task.plan(state, goal=goal, horizon=arguments.horizon, restrict_final=not arguments.unrestricted_end)
     elapsed = time.perf_counter() - start
@@ -305,6 +336,11 @@ def _plan(arguments: argparse.Namespace) -> int:
     for segment in plan.segments:
         runs = [int(k) for i, k in enumerate(segment.original) if i == 0 or segment.original[i - 1] != k]
         print(f"| {segment.position}: {segment.skill} | {segment.start}–{segment.stop} | {runs} |")
+    if arguments.out is not None:
+        reference = plan_reference(task, plan, tracking)
+        write_reference(arguments.out, reference, plan)
+        print(f"reference: {plan.horizon} states every {task.dt:g} s ({(plan.horizon - 1) * task.dt:.2f} s) "
+              f"-> {arguments.out}")
     return 0
 
 
@@ -358,7 +394,35 @@ def _read_json(path: Path):
     return strictjson.read(path)
 
 
+def read_objects(path: Path) -> list:
+    """The user's cell objects from a JSON file ``{name: {"shape", "size", "mjcf", "free", "mass", "friction",
+    "rgba"}}`` (every field optional; poses come from the state)."""
+    from skillseq.sim.scene import CellObject
+    record = _read_json(path)
+    if not isinstance(record, dict):
+        raise InvalidInput(f"{path}: expected a JSON object {{name: {{\"shape\": ..., \"size\": [...]}}}}")
+    allowed = {"shape", "size", "mjcf", "free", "mass", "friction", "rgba"}
+    objects = []
+    for name, fields in record.items():
+        if not isinstance(fields, dict) or set(fields) - allowed:
+            raise InvalidInput(f"{path}: object '{name}' must be a JSON object with fields among "
+                               f"{sorted(allowed)}, got {fields!r}")
+        try:
+            objects.append(CellObject(name, (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0), **fields))
+        except (SkillseqError, TypeError) as exc:
+            raise InvalidInput(f"{path}: {exc}") from None
+    return objects
+
+
 def _run(arguments: argparse.Namespace) -> int:
+    if arguments.task is not None:
+        if arguments.report is not None or arguments.sequence is not None:
+            raise InvalidInput("run: give either a report folder with --sequence, or --task with --state, not both")
+        return _run_task(arguments)
+    if arguments.report is None or arguments.sequence is None:
+        raise InvalidInput("run: give a report folder and --sequence, or --task T.task --state s.json")
+    if arguments.state is not None or arguments.goal is not None or arguments.objects is not None:
+        raise InvalidInput("run: --state, --goal and --objects go with --task")
     try:
         from skillseq.experiment import run_trial
     except ModuleNotFoundError as exc:
@@ -378,6 +442,45 @@ def _run(arguments: argparse.Namespace) -> int:
     if record.video:
         print(f"video -> {record.video}")
     return 0 if record.success else 1
+
+
+def _run_task(arguments: argparse.Namespace) -> int:
+    """Alg. 2 with any task file in the cell, set up in the state of ``--state``."""
+    from skillseq.execution import execute
+    from skillseq.task import Task
+    if arguments.state is None:
+        raise InvalidInput("run --task: needs --state s.json (the initial robot state and object poses)")
+    try:
+        from skillseq.sim.environment import SimEnvironment
+    except ModuleNotFoundError as exc:
+        raise InvalidInput(f"run needs the simulator: pip install 'skillseq[sim]' ({exc})") from None
+    task = Task.load(arguments.task)
+    state = read_state(arguments.state)
+    goal = read_goal(arguments.goal) if arguments.goal is not None else None
+    objects = read_objects(arguments.objects) if arguments.objects is not None else []
+    noise = {key: value for key, value in (("position_noise", arguments.position_noise),
+                                           ("orientation_noise", arguments.orientation_noise)) if value is not None}
+    env = SimEnvironment.from_state(state, objects, seed=arguments.seed, **noise)
+    recorder = None
+    if arguments.video is not None:
+        from skillseq.sim.render import VideoRecorder
+        recorder = VideoRecorder(env.cell)
+        env.hook = recorder.callback
+    result = execute(task, env, goal=goal, tracking=_tracking(arguments))
+    final = result.final_state.robot
+    print(f"executed {' · '.join(task.names)} in the cell in {result.timings['total']:.1f} s: {result.plan.horizon} "
+          f"steps, max tracking error {1e3 * result.max_position_error:.1f} mm")
+    print("| skill | steps | max tracking error [mm] | end position [m] |")
+    print("|---|---|---|---|")
+    for step in result.steps:
+        end = step.result.states[-1, :3]
+        print(f"| {step.position}: {step.skill} | {len(step.reference.states)} | "
+              f"{1e3 * float(step.position_error.max()):.1f} | {np.round(end, 3).tolist()} |")
+    if goal is not None:
+        print(f"final robot state {1e3 * float(np.linalg.norm(final[:3] - goal[:3])):.1f} mm from the goal position")
+    if recorder is not None:
+        print(f"video -> {recorder.save(arguments.video)}")
+    return 0
 
 
 def _record(arguments: argparse.Namespace) -> int:
@@ -437,13 +540,25 @@ def _pose_source(arguments: argparse.Namespace):
 
 
 def _show(arguments: argparse.Namespace) -> int:
+    from skillseq.errors import InvalidModelFile
     from skillseq.skill import Skill
+    from skillseq.task import Task
     if arguments.demos is not None and arguments.figure is None:
         raise InvalidInput("--demos: only used to draw the figure; give --figure PATH too")
-    skill = Skill.load(arguments.skill)
-    print(f"{arguments.skill}: skill '{skill.name}': {_summary(skill)}")
-    for line in _selection_lines(skill.info):
-        print(line)
+    try:
+        skill = Skill.load(arguments.skill)
+        print(f"{arguments.skill}: skill '{skill.name}': {_summary(skill)}")
+        for line in _selection_lines(skill.info):
+            print(line)
+    except InvalidModelFile as exc:
+        if "'task' file" not in str(exc):
+            raise
+        task = Task.load(arguments.skill)
+        skill = Skill(name=" · ".join(task.names), model=task.model, dt=task.dt, conditions=task.conditions)
+        print(f"{arguments.skill}: task {' · '.join(task.names)} ({len(task.skills)} skills, "
+              f"{task.options.transition_weighting} transition weighting): {_summary(skill)}")
+        for position, part in enumerate(task.skills):
+            print(f"  {position}: skill '{part.name}': {_summary(part)}")
     model = skill.model
     print("| component | duration mean [steps] | duration std | successors | exit |")
     print("|---|---|---|---|---|")

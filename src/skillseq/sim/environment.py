@@ -30,8 +30,8 @@ from skillseq.state import State
 
 #: Largest distance (m) between the current TCP and a reference's first pose that track() accepts.
 MAX_START_JUMP = 0.05
-#: Gripper references within this many metres outside 0 … 0.08 m (a recorded opening's rounding) are clamped silently.
-CLAMP_TOLERANCE = 1e-4
+#: Gripper references less than this many metres outside 0 … 0.08 m (rounding, an LQT overshoot) are clamped silently.
+CLAMP_TOLERANCE = 1e-3
 
 
 class SimEnvironment:
