@@ -129,8 +129,9 @@ class Skill(archive.Archived):
             if abs(demo.dt - dt) > 1e-12:
                 raise InvalidDemonstration(f"demonstration {index}: dt = {demo.dt} differs from demonstration 0 "
                                            f"(dt = {dt}); resample them to one rate")
-        plausibility.check_components(n_components, sum(demo.n_samples for demo in demonstrations),
-                                      f"skill '{name}'", stacklevel=2)
+        if n_components is not None:  # a chosen K is not checked: the BIC chose it
+            plausibility.check_components(n_components, sum(demo.n_samples for demo in demonstrations),
+                                          f"skill '{name}'", stacklevel=2)
         local_points = [local_trajectories(demo, frames) for demo in demonstrations]
         training = learn_tphsmm(local_points, frames, n_components, seed=seed, branches=branches, skill_name=name,
                                 options=options, on_iteration=on_iteration)
