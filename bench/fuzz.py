@@ -42,6 +42,7 @@ import random
 import resource
 import select
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -503,17 +504,22 @@ def check_demos(demos, path: Path) -> None:
 # the child process
 
 
-def worker(format_name: str, memory_gib: float, cpu_seconds: int) -> None:
-    """Read file paths from stdin, load and judge each, answer one JSON line per file."""
+def worker(format_name: str, memory_gib: float, cpu_seconds: int, warm_up: Path | None = None) -> None:
+    """Read file paths from stdin, load and judge each, answer one JSON line per file. ``warm_up``: a valid
+    file judged first and not reported, so that one-time costs (compiling kernels) are not one file's time."""
     limit = int(memory_gib * 2**30)
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    resource.setrlimit(resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds))
+    resource.setrlimit(resource.RLIMIT_CPU, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
     warnings.simplefilter("ignore")
     from skillseq.errors import SkillseqError
 
     state, ss = usage_state()
-    for line in sys.stdin:
-        path = Path(line.strip())
+
+    def judge(path: Path, seconds: int = cpu_seconds) -> dict:
+        # a CPU-time budget per file: SIGXCPU ends the child, which the parent counts as a hang
+        used = resource.getrusage(resource.RUSAGE_SELF)
+        budget = int(used.ru_utime + used.ru_stime) + seconds
+        resource.setrlimit(resource.RLIMIT_CPU, (budget, resource.RLIM_INFINITY))
         start = time.perf_counter()
         outcome, detail = "accepted", ""
         try:
@@ -524,8 +530,8 @@ def worker(format_name: str, memory_gib: float, cpu_seconds: int) -> None:
                 loaded = ss.Skill.load(path)
                 check_skill(loaded)
                 try:
-                    poses = loaded.reproduce(state).states
-                    require(np.all(np.isfinite(poses)), "non-finite reproduction")
+                    states = loaded.reproduce(state).states
+                    require(np.all(np.isfinite(states)), "non-finite reproduction")
                 except SkillseqError:
                     pass
             else:
@@ -542,9 +548,13 @@ def worker(format_name: str, memory_gib: float, cpu_seconds: int) -> None:
             outcome, detail = "invalid", str(exc)
         except BaseException as exc:  # noqa: BLE001 - what the fuzzer is looking for
             outcome, detail = "crash", f"{type(exc).__name__}: {str(exc)[:200]}"
-        seconds = time.perf_counter() - start
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-        print(json.dumps({"outcome": outcome, "detail": detail, "seconds": seconds, "peak": peak}), flush=True)
+        return {"outcome": outcome, "detail": detail, "seconds": time.perf_counter() - start, "peak": peak}
+
+    if warm_up is not None:
+        judge(warm_up, 600)  # compiling the kernels once
+    for line in sys.stdin:
+        print(json.dumps(judge(Path(line.strip()))), flush=True)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -571,7 +581,7 @@ def run_format(format_name: str, seed_path: Path, count: int, seed: int, folder:
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     while position < len(cases):
         child = subprocess.Popen([sys.executable, str(script), "--worker", format_name, "--memory", str(memory_gib),
-                                  "--cpu", str(int(timeout * 3) + 60)],
+                                  "--cpu", str(int(timeout) + 1), "--warm-up", str(seed_path)],
                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
         try:
             child.stdin.write("".join(f"{path}\n" for _, path in cases[position:]).encode())
@@ -584,9 +594,10 @@ def run_format(format_name: str, seed_path: Path, count: int, seed: int, folder:
             ready, line = lines.next(timeout + (60 if first else 0))
             if not line:
                 child.kill()
-                child.wait()
+                status = child.wait()
                 label, path = cases[position]
-                kind = "hang" if not ready else "crash"
+                # no answer in time, or ended by its CPU-time limit: a hang; any other death: a crash
+                kind = "hang" if not ready or status == -signal.SIGXCPU else "crash"
                 results[kind] += 1
                 examples[kind].append(f"{label} ({'no answer in %.0f s' % timeout if not ready else 'child died'})")
                 position += 1
@@ -660,12 +671,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=20.0, help="seconds per file before it counts as a hang")
     parser.add_argument("--memory", type=float, default=2.0, help="address-space limit of the child in GiB")
-    parser.add_argument("--cpu", type=int, default=120, help="(worker) CPU-time limit in seconds")
+    parser.add_argument("--cpu", type=int, default=21, help=argparse.SUPPRESS)  # the worker's CPU seconds per file
     parser.add_argument("--formats", nargs="+", choices=FORMATS, default=list(FORMATS))
     parser.add_argument("--worker", choices=FORMATS, help=argparse.SUPPRESS)
+    parser.add_argument("--warm-up", type=Path, help=argparse.SUPPRESS)
     arguments = parser.parse_args()
     if arguments.worker:
-        worker(arguments.worker, arguments.memory, arguments.cpu)
+        worker(arguments.worker, arguments.memory, arguments.cpu, arguments.warm_up)
         return
     start = time.perf_counter()
     rows = run(arguments.count, arguments.seed, arguments.timeout, arguments.memory, arguments.formats,
