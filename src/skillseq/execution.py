@@ -333,6 +333,34 @@ def _later_steps(plan: Plan, offset: int, position: int) -> int:
     return sum(s.n_steps for s in plan.segments[position - offset + 1:])
 
 
+def replan_cycle(suffix: Task, frames: State, robot: np.ndarray, goal: np.ndarray | None, horizon: int,
+                 current: tuple[int, int], reference: Reference, sample: int, restrict_final: bool = True,
+                 tracking: TrackingOptions = TrackingOptions()) -> tuple[Plan, np.ndarray, np.ndarray, lqt.LQTResult]:
+    """One replanning cycle inside the first skill of ``suffix`` (what closed-loop execution does at every
+    re-observation; ``bench/realtime.py`` times it).
+
+    1. s* of the remaining ``horizon`` steps from inside component ``current`` (:meth:`Task.replan`), with the
+       frames of ``frames`` and the observed robot state ``robot`` as ξ_1.
+    2. The skill's own Gaussians of the rest of its segment at those frames (Alg. 2 line 5; cached, only
+       components with a factor in a frame that moved are recomputed).
+    3. The LQT from ``reference``'s sample ``sample`` (state and velocity: the new reference continues the old
+       one), warm-started with the old reference's remainder (resampled to the new length).
+
+    Returns:
+        the plan, the means ``(n, 8)`` and covariances ``(n, 7, 7)`` tracked, and the LQT solution.
+    """
+    plan = suffix.replan(frames, robot, goal, horizon, current, restrict_final)
+    rest = plan.segments[0]
+    skill = suffix.skills[0]
+    all_means, all_covariances = model_gaussians(skill.model, frames.frame_poses(skill.frames))
+    means, covariances = all_means[rest.original], all_covariances[rest.original]
+    warm = reference.states[sample:]
+    warm = warm[np.minimum(np.arange(rest.n_steps), len(warm) - 1)]
+    solution = lqt.track(means, covariances, reference.states[sample], reference.velocities[sample], dt=reference.dt,
+                         options=tracking, warm_start=warm)
+    return plan, means, covariances, solution
+
+
 class _ClosedLoop:
     """One skill executed in closed loop (see the module docstring and :class:`ReplanOptions`)."""
 
@@ -380,16 +408,10 @@ class _ClosedLoop:
                 elapsed += 1
             frames = State(robot=self.skill_start, objects=self.frames)
             horizon = (n_samples - count) + later
-            plan = self.suffix.replan(frames, observed.robot, self.goal, horizon, (component, elapsed),
-                                      self.restrict_final)
+            plan, means, covariances, solution = replan_cycle(
+                self.suffix, frames, observed.robot, self.goal, horizon, (component, elapsed), reference, count,
+                self.restrict_final, self.tracking)
             rest = plan.segments[0]
-            all_means, all_covariances = model_gaussians(self.skill.model, frames.frame_poses(self.skill.frames))
-            means, covariances = all_means[rest.original], all_covariances[rest.original]
-            start, velocity = reference.states[count], reference.velocities[count]
-            warm = reference.states[count:]
-            warm = warm[np.minimum(np.arange(rest.n_steps), len(warm) - 1)]
-            solution = lqt.track(means, covariances, start, velocity, dt=reference.dt, options=self.tracking,
-                                 warm_start=warm)
             new = Reference(states=solution.states, velocities=solution.velocities, dt=reference.dt,
                             skill=reference.skill, position=reference.position)
             cycles.append(ReplanCycle(sample=len(history), latency=time.perf_counter() - tic, moved=moved,

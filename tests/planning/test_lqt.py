@@ -533,3 +533,31 @@ def test_compiled_riccati_recursion_agrees_with_the_numpy_reference(seed, b_mode
     compiled = riccati.backward(stacked, augmented, problem.control_weight)
     reference = riccati.backward_reference(stacked, augmented, problem.control_weight)
     np.testing.assert_allclose(compiled, reference, rtol=1e-9, atol=1e-9 * np.abs(reference).max())
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), b_mode=st.sampled_from(["paper", "exact"]), n_steps=st.integers(1, 40))
+def test_compiled_local_problem_agrees_with_the_numpy_reference(seed, b_mode, n_steps):
+    rng = np.random.default_rng(seed)
+    means, covariances, start = three_targets(rng, n_steps, angles=tuple(rng.uniform(0.2, 3.0, 3)))
+    problem = problem_module.tracking_problem(means, covariances, start, None, DT,
+                                              lqt.TrackingOptions(1.0, rng.choice([0.0, 1e4]), b_mode))
+    nominal = manifold.exp(start, np.linspace(0, 1, n_steps)[:, None] * manifold.log(start, means[-1]))
+    nominal[1:, :3] += 0.01 * rng.normal(size=(n_steps - 1, 3))
+    for compiled, reference in zip(riccati.local_problem(problem, nominal),
+                                   riccati.local_problem_reference(problem, nominal)):
+        assert compiled.shape == reference.shape
+        np.testing.assert_allclose(compiled, reference, rtol=1e-9, atol=1e-9 * max(np.abs(reference).max(initial=0.0), 1.0))
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_steps=st.integers(1, 40))
+def test_compiled_cost_agrees_with_the_numpy_reference(seed, n_steps):
+    rng = np.random.default_rng(seed)
+    means, covariances, start = three_targets(rng, n_steps)
+    problem = problem_module.tracking_problem(means, covariances, start, None, DT,
+                                              lqt.TrackingOptions(rng.uniform(0.1, 2.0), rng.choice([0.0, 1e4])))
+    states = manifold.exp(means, 0.2 * rng.normal(size=(n_steps, 7)))
+    velocities, controls = rng.normal(size=(n_steps, 7)), rng.normal(size=(n_steps - 1, 7))
+    assert problem_module.cost(problem, states, velocities, controls) == pytest.approx(
+        problem_module.cost_reference(problem, states, velocities, controls), rel=1e-12)

@@ -270,7 +270,8 @@ def viterbi_observed(graph: HSMMGraph, log_duration: np.ndarray, n_steps: int, r
     delta, start_score, _, blocked, below = kernel.forward(
         rows.astype(np.int64), finite, impossible.astype(np.int64), graph.log_init, graph.in_start, graph.source,
         graph.in_weight, duration, lo, hi, first, last, n_steps)
-    final_scores = delta[:, n_steps] + graph.log_exit if restrict else delta[:, n_steps]
+    delta_end = kernel.final_scores(delta, first, last, n_steps)
+    final_scores = delta_end + graph.log_exit if restrict else delta_end
     last_component = int(final_scores.argmax())                 # lowest index on ties
     score = float(final_scores[last_component])
     if score == -np.inf:
@@ -280,10 +281,11 @@ def viterbi_observed(graph: HSMMGraph, log_duration: np.ndarray, n_steps: int, r
             delta = kernel.forward(rows.astype(np.int64), finite, impossible.astype(np.int64), graph.log_init,
                                    graph.in_start, graph.source, graph.in_weight, duration, lo, hi, first, last,
                                    n_steps)[0]
-        raise InfeasibleHorizon(_infeasible_message(delta[:, n_steps], graph.log_exit, n_steps, duration.shape[1],
+            delta_end = kernel.final_scores(delta, first, last, n_steps)
+        raise InfeasibleHorizon(_infeasible_message(delta_end, graph.log_exit, n_steps, duration.shape[1],
                                                     bool(impossible.any())))
     path, segments = kernel.backtrack(delta, start_score, blocked, below, graph.in_start, graph.source,
-                                      graph.in_weight, duration, lo, hi, last_component, n_steps)
+                                      graph.in_weight, duration, lo, hi, first, last, last_component, n_steps)
     path.flags.writeable = False
     return ViterbiResult(path=path, segments=[Segment(int(c), int(a), int(b)) for c, a, b in segments],
                          log_likelihood=score)

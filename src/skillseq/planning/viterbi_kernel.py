@@ -98,9 +98,10 @@ def end_windows(log_init, source, target, log_exit, lo, hi, n_steps, restrict_fi
 @njit(cache=True)
 def forward(rows, values, impossible, log_init, in_start, in_source, in_weight, log_duration, lo, hi, first, last,
             n_steps):
-    """δ and the start scores ``ψ_t − S(t)`` on the reachable cells (−inf elsewhere), both stored
-    component-major ``(K, T+1)`` so that the duration loop reads contiguous memory; the prefix sums
-    ``(R+1, K)`` of the observed rows, their impossible counts and the row index of every t."""
+    """δ and the start scores ``ψ_t − S(t)``, both component-major ``(K, T+1)`` so that the duration loop
+    reads contiguous memory and defined only inside the windows (read them through :func:`final_scores` and
+    :func:`backtrack`); the prefix sums ``(R+1, K)`` of the observed rows, their impossible counts and the
+    row index of every t."""
     n_rows, n_components = values.shape
     prefix = np.zeros((n_rows + 1, n_components))
     blocked = np.zeros((n_rows + 1, n_components), np.int64)
@@ -117,9 +118,13 @@ def forward(rows, values, impossible, log_init, in_start, in_source, in_weight, 
         while r < n_rows and rows[r] < t:
             r += 1
         below[t] = r
-    start_score = np.full((n_components, n_steps + 1), NEG_INF)
-    delta = np.full((n_components, n_steps + 1), NEG_INF)
+    # Only cells inside the windows are written, and only those are read: a segment of j ends in
+    # [first_j, last_j] and starts in [first_j − hi_j, last_j − lo_j] (ψ is needed there only).
+    start_score = np.empty((n_components, n_steps + 1))
+    delta = np.empty((n_components, n_steps + 1))
     start_score[:, 0] = log_init
+    start_first = np.maximum(first - hi, 1)
+    start_last = np.minimum(last - lo, n_steps - 1)
     for t in range(1, n_steps + 1):
         m = below[t]
         for j in range(n_components):
@@ -138,9 +143,14 @@ def forward(rows, values, impossible, log_init, in_start, in_source, in_weight, 
             delta[j, t] = best + prefix[m, j]
         if t < n_steps:
             for j in range(n_components):
+                if t < start_first[j] or t > start_last[j]:
+                    continue
                 psi = NEG_INF
                 for e in range(in_start[j], in_start[j + 1]):
-                    value = delta[in_source[e], t] + in_weight[e]
+                    i = in_source[e]
+                    if t < first[i] or t > last[i]:
+                        continue
+                    value = delta[i, t] + in_weight[e]
                     if value > psi:
                         psi = value
                 start_score[j, t] = psi - prefix[m, j]
@@ -148,7 +158,17 @@ def forward(rows, values, impossible, log_init, in_start, in_source, in_weight, 
 
 
 @njit(cache=True)
-def backtrack(delta, start_score, blocked, below, in_start, in_source, in_weight, log_duration, lo, hi,
+def final_scores(delta, first, last, n_steps):
+    """δ_T ``(K,)``: −inf for components that cannot end at T."""
+    scores = np.full(delta.shape[0], NEG_INF)
+    for j in range(delta.shape[0]):
+        if first[j] <= n_steps <= last[j]:
+            scores[j] = delta[j, n_steps]
+    return scores
+
+
+@njit(cache=True)
+def backtrack(delta, start_score, blocked, below, in_start, in_source, in_weight, log_duration, lo, hi, first, last,
               last_component, n_steps):
     """s* from the end: the shortest maximizing duration and the lowest-index maximizing predecessor."""
     path = np.empty(n_steps, np.int64)
@@ -172,6 +192,8 @@ def backtrack(delta, start_score, blocked, below, in_start, in_source, in_weight
             break
         best, chosen = NEG_INF, -1
         for e in range(in_start[component], in_start[component + 1]):
+            if start < first[in_source[e]] or start > last[in_source[e]]:
+                continue
             value = delta[in_source[e], start] + in_weight[e]
             if value > best:
                 best, chosen = value, in_source[e]

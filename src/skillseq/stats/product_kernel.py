@@ -15,76 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True)
-def _relative_log(a, b, out, at):
-    """``out[at:at+3] = Log_e(a* ⊗ b)`` for quaternions ``a``, ``b`` (4,), the double cover resolved
-    (as :func:`skillseq.geometry.manifold.quat_log`)."""
-    aw, ax, ay, az = a[0], -a[1], -a[2], -a[3]
-    bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
-    if w < 0:
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-12 and w > 0:
-        scale = 1.0 / max(w, 1e-300)
-    else:
-        scale = math.atan2(s, w) / (1.0 if s < 1e-12 else s)
-    out[at], out[at + 1], out[at + 2] = x * scale, y * scale, z * scale
-
-
-@njit(cache=True)
-def _log(x, y, out):
-    """``out = Log_x(y)`` for points ``(n,)``, tangent ``(n − 1,)``."""
-    for i in range(3):
-        out[i] = y[i] - x[i]
-    _relative_log(x[3:7], y[3:7], out, 3)
-    for i in range(7, x.size):
-        out[i - 1] = y[i] - x[i]
-
-
-@njit(cache=True)
-def _exp(x, v, out):
-    """``out = Exp_x(v)`` for a point ``(n,)`` and a tangent ``(n − 1,)``, quaternion renormalized."""
-    for i in range(3):
-        out[i] = x[i] + v[i]
-    theta = math.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5])
-    sinc = 1.0 if theta == 0.0 else math.sin(theta) / theta
-    ew, ea, eb, ec = math.cos(theta), sinc * v[3], sinc * v[4], sinc * v[5]
-    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-    rw = qw * ew - qx * ea - qy * eb - qz * ec
-    rx = qw * ea + qx * ew + qy * ec - qz * eb
-    ry = qw * eb - qx * ec + qy * ew + qz * ea
-    rz = qw * ec + qx * eb - qy * ea + qz * ew
-    norm = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-    out[3], out[4], out[5], out[6] = rw / norm, rx / norm, ry / norm, rz / norm
-    for i in range(7, x.size):
-        out[i] = x[i] + v[i - 1]
-
-
-@njit(cache=True)
-def _transport_rotation(x, y, work, rotation):
-    """``rotation (3, 3) = Rot(−Log_{q_x}(q_y))``, the S³ block of ``Γ_{x→y}`` (Rodrigues' formula)."""
-    _relative_log(x[3:7], y[3:7], work, 0)
-    r0, r1, r2 = -work[0], -work[1], -work[2]
-    theta = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    a = 1.0 if theta == 0.0 else math.sin(theta) / theta
-    half = 1.0 if theta == 0.0 else math.sin(0.5 * theta) / (0.5 * theta)
-    b = 0.5 * half * half
-    # I + a [r]x + b [r]x², with [r]x² = r rᵀ − θ² I
-    t2 = r0 * r0 + r1 * r1 + r2 * r2
-    rotation[0, 0] = 1.0 + b * (r0 * r0 - t2)
-    rotation[1, 1] = 1.0 + b * (r1 * r1 - t2)
-    rotation[2, 2] = 1.0 + b * (r2 * r2 - t2)
-    rotation[0, 1] = -a * r2 + b * r0 * r1
-    rotation[1, 0] = a * r2 + b * r0 * r1
-    rotation[0, 2] = a * r1 + b * r0 * r2
-    rotation[2, 0] = -a * r1 + b * r0 * r2
-    rotation[1, 2] = -a * r0 + b * r1 * r2
-    rotation[2, 1] = a * r0 + b * r1 * r2
+from skillseq.geometry.manifold_kernel import exp_into, log_into, transport_rotation
 
 
 @njit(cache=True)
@@ -93,7 +24,7 @@ def _objective(mean, means, precisions, count, error):
     d = error.size
     total = 0.0
     for i in range(count):
-        _log(means[i], mean, error)
+        log_into(means[i], mean, error)
         for a in range(d):
             row = 0.0
             for b in range(d):
@@ -109,7 +40,7 @@ def _weighted_step(mean, means, precisions, count, total, rhs, error, work, rota
     total[:, :] = 0.0
     rhs[:] = 0.0
     for i in range(count):
-        _transport_rotation(means[i], mean, work, rotation)
+        transport_rotation(means[i], mean, work, rotation)
         # half = Γ Λ: rows 3..5 rotated
         for b in range(d):
             for a in range(d):
@@ -118,7 +49,7 @@ def _weighted_step(mean, means, precisions, count, total, rhs, error, work, rota
             for a in range(3):
                 half[3 + a, b] = rotation[a, 0] * x0 + rotation[a, 1] * x1 + rotation[a, 2] * x2
         # moved = half Γᵀ: columns 3..5 rotated, accumulated into total
-        _log(mean, means[i], error)
+        log_into(mean, means[i], error)
         for a in range(d):
             y0, y1, y2 = half[a, 3], half[a, 4], half[a, 5]
             for b in range(d):
@@ -132,7 +63,7 @@ def _weighted_step(mean, means, precisions, count, total, rhs, error, work, rota
 
 @njit(cache=True)
 def _distance(x, y, error):
-    _log(x, y, error)
+    log_into(x, y, error)
     return math.sqrt(np.sum(error * error))
 
 
@@ -178,7 +109,7 @@ def products(factor_means, factor_covariances, factor_precisions, certainty, mas
             step = np.linalg.solve(total, rhs)
             scale, improved = 1.0, False
             for _ in range(30):
-                _exp(mean, scale * step, trial)
+                exp_into(mean, scale * step, trial)
                 value = _objective(trial, means, precisions, count, error)
                 if value <= objective:
                     objective, improved = value, True

@@ -1,10 +1,12 @@
-"""The LQT's two sequential loops compiled with numba: the backward Riccati recursion and the rollout.
+"""The LQT's per-pass work compiled with numba: the local problem, the backward Riccati recursion, the rollout.
 
+    stacked, augmented = local_problem(means, precisions, nominal, dt, b1, terminal_velocity_weight)
     gains, info = backward(stacked, augmented, control_weight)
     poses, velocities, controls, change = rollout(start, start_velocity, dt, b1, nominal, gains)
 
-Same maths as their plain numpy references, :func:`skillseq.planning.lqt.riccati.backward_reference` and
-:func:`skillseq.planning.lqt.rollout.rollout_reference` (tests/planning/test_lqt.py checks that they agree).
+Same maths as their plain numpy references, :func:`skillseq.planning.lqt.riccati.local_problem_reference`,
+:func:`skillseq.planning.lqt.riccati.backward_reference` and :func:`skillseq.planning.lqt.rollout.rollout_reference`
+(tests/planning/test_lqt.py checks that they agree).
 The backward step skips the structural zeros of ``[Ā_t | B̄_t]`` (about three quarters of it) and gets the
 gain from one 7×7 Cholesky factor.
 """
@@ -16,8 +18,90 @@ import math
 import numpy as np
 from numba import njit
 
+from skillseq.geometry.manifold_kernel import log_into, rodrigues
+
 N = 15      # augmented state [z; 1]
 M = 7       # controls
+
+
+@njit(cache=True)
+def local_problem(means, precisions, nominal, h, b1, terminal_velocity_weight):
+    """``[Ā_t | B̄_t]`` ``(T−1, 15, 22)`` and ``Q̄_t`` ``(T, 15, 15)`` about the nominal (see
+    :func:`skillseq.planning.lqt.riccati.local_problem_reference` for the maths)."""
+    n_steps = nominal.shape[0]
+    stacked = np.zeros((max(n_steps - 1, 0), N, N + M))
+    augmented = np.zeros((n_steps, N, N))
+    offset, target = np.empty(M), np.empty(M)
+    rotation = np.empty((3, 3))
+    gamma = np.eye(M)
+    half = np.empty((M, M))
+    for t in range(n_steps - 1):
+        log_into(nominal[t], nominal[t + 1], offset)          # c_t; Γ_{x̄_t→x̄_{t+1}} = Rot(−c_t) on S³
+        rodrigues(-offset[3], -offset[4], -offset[5], rotation)
+        gamma[3:6, 3:6] = rotation
+        step = stacked[t]
+        for i in range(M):
+            shift = 0.0
+            for j in range(M):
+                g = gamma[i, j]
+                step[i, j] = g
+                step[i, M + j] = h * g
+                step[M + i, M + j] = g
+                step[i, N + j] = b1 * g
+                step[M + i, N + j] = h * g
+                shift += g * offset[j]
+            step[i, 2 * M] = -shift
+        step[2 * M, 2 * M] = 1.0
+    for t in range(n_steps):
+        log_into(nominal[t], means[t], target)                 # ρ_t; Γ_{μ̂_t→x̄_t} = Rot(+ρ_t) on S³
+        rodrigues(target[3], target[4], target[5], rotation)
+        gamma[3:6, 3:6] = rotation
+        weights = augmented[t]
+        for i in range(M):
+            for j in range(M):
+                total = 0.0
+                for k in range(M):
+                    total += gamma[i, k] * precisions[t, k, j]
+                half[i, j] = total
+        quadratic = 0.0
+        for i in range(M):
+            weighted = 0.0
+            for j in range(M):
+                total = 0.0
+                for k in range(M):
+                    total += half[i, k] * gamma[j, k]
+                weights[i, j] = total
+                weighted += total * target[j]
+            weights[i, 2 * M] = -weighted
+            weights[2 * M, i] = -weighted
+            quadratic += target[i] * weighted
+        weights[2 * M, 2 * M] = quadratic
+        if t == n_steps - 1:
+            for i in range(M, 2 * M):
+                weights[i, i] = terminal_velocity_weight
+    return stacked, augmented
+
+
+@njit(cache=True)
+def cost(means, precisions, states, velocities, controls, control_weight, terminal_velocity_weight):
+    """J of :func:`skillseq.planning.lqt.problem.cost_reference` (same arguments but the problem unpacked)."""
+    error = np.empty(M)
+    tracking = 0.0
+    for t in range(states.shape[0]):
+        log_into(means[t], states[t], error)
+        for i in range(M):
+            row = 0.0
+            for j in range(M):
+                row += precisions[t, i, j] * error[j]
+            tracking += error[i] * row
+    effort = 0.0
+    for t in range(controls.shape[0]):
+        for i in range(M):
+            effort += controls[t, i] * controls[t, i]
+    final = 0.0
+    for i in range(M):
+        final += velocities[-1, i] * velocities[-1, i]
+    return tracking + control_weight * effort + terminal_velocity_weight * final
 
 
 @njit(cache=True)

@@ -135,6 +135,16 @@ def tracking_terms(problem: Problem, base: np.ndarray, log_to_means: np.ndarray 
 
 
 def cost(problem: Problem, states: np.ndarray, velocities: np.ndarray, controls: np.ndarray) -> float:
+    """:func:`cost_reference` by the compiled kernel (:func:`skillseq.planning.lqt.kernel.cost`)."""
+    from skillseq.planning.lqt import kernel
+
+    return float(kernel.cost(np.ascontiguousarray(problem.means), np.ascontiguousarray(problem.precisions),
+                             np.ascontiguousarray(states, dtype=float), np.ascontiguousarray(velocities, dtype=float),
+                             np.ascontiguousarray(controls, dtype=float).reshape(-1, DIM), float(problem.control_weight),
+                             float(problem.terminal_velocity_weight)))
+
+
+def cost_reference(problem: Problem, states: np.ndarray, velocities: np.ndarray, controls: np.ndarray) -> float:
     """J on the manifold: ``Σ Log_μ̂(x)ᵀ Σ̂⁻¹ Log_μ̂(x) + r Σ ‖u‖² + q_v ‖v_T‖²`` (no transport needed)."""
     errors = manifold.log(problem.means, states)
     tracking = float(np.einsum("ti,tij,tj->", errors, problem.precisions, errors))

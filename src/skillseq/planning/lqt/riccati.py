@@ -22,6 +22,16 @@ from skillseq.planning.lqt.problem import S3, Problem, tracking_terms
 
 
 def local_problem(problem: Problem, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`local_problem_reference` by the compiled kernel (:func:`skillseq.planning.lqt.kernel.local_problem`):
+    same arguments and result up to round-off."""
+    from skillseq.planning.lqt import kernel
+
+    return kernel.local_problem(np.ascontiguousarray(problem.means), np.ascontiguousarray(problem.precisions),
+                                np.ascontiguousarray(nominal, dtype=float), float(problem.dt), float(problem.b1),
+                                float(problem.terminal_velocity_weight))
+
+
+def local_problem_reference(problem: Problem, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The LQ problem of one pass in augmented form, batched over time.
 
     With ``z̄ = [z; 1]`` (15-vector) the affine dynamics and the tracking cost become homogeneous:
