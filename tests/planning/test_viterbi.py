@@ -341,8 +341,8 @@ def test_edge_list_and_dense_predecessor_max_agree(sparsity):
         outcomes = []
         for edge_list in (False, True):
             try:
-                result = viterbi_module._decode(log_emission, log_init, log_trans, log_exit, log_duration, True,
-                                                edge_list)
+                result = viterbi_module.decode_reference(log_emission, log_init, log_trans, log_exit, log_duration,
+                                                         True, edge_list)
                 outcomes.append((result.log_likelihood, result.path.tolist()))
             except InfeasibleHorizon:
                 outcomes.append("infeasible")

@@ -330,16 +330,18 @@ def hsmm_viterbi(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.n
 
 
 def decode_reference(log_emission: np.ndarray, log_init: np.ndarray, log_trans: np.ndarray, log_exit: np.ndarray,
-                     log_duration: np.ndarray, restrict_final: bool = True) -> ViterbiResult:
+                     log_duration: np.ndarray, restrict_final: bool = True,
+                     edge_list: bool | None = None) -> ViterbiResult:
     """:func:`hsmm_viterbi` in plain numpy, over every cell of the (T, K) table: the reference the compiled
-    kernel is tested against (same arguments, same result)."""
+    kernel is tested against (same arguments, same result). ``edge_list`` forces ψ_t's max over the edge
+    list (True) or the dense (K, K) table (False); None chooses by :data:`EDGE_LIST_MIN_EDGES`."""
     emission = validation.log_table(log_emission, "log_emission", (None, None), "T time steps by K components", False)
     n_components = emission.shape[1]
     validation.log_table(log_init, "log_init", (n_components,), f"K={n_components} from log_emission", True)
     graph = hsmm_graph(log_init, log_trans, log_exit)
     duration = validation.log_table(log_duration, "log_duration", (n_components, None),
                           f"K={n_components} components by D >= 1 durations", True)
-    n_edges = graph.source.size
-    edge_list = n_edges <= max(EDGE_LIST_MIN_EDGES, n_components * n_components // 3)
+    if edge_list is None:
+        edge_list = graph.source.size <= max(EDGE_LIST_MIN_EDGES, n_components * n_components // 3)
     return _decode(emission, graph.log_init, graph.log_trans, graph.log_exit, duration, bool(restrict_final),
                    edge_list)
