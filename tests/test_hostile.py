@@ -4,6 +4,7 @@ limits, saves leave no temporary files, and the CLI answers with one line and st
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import io
 import json
 import os
@@ -26,6 +27,17 @@ from skillseq.cli import main
 from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile, SkillseqError
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bench(name: str):
+    """A module of bench/ (the fuzzer's zip helpers serve these tests too)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+fuzz = _bench("fuzz")
 
 
 @pytest.fixture(scope="module")
@@ -56,24 +68,6 @@ def write_entries(path: Path, items, **info_fields) -> Path:
     return path
 
 
-def with_flag_bits(data: bytes, bits: int) -> bytes:
-    """The zip with ``bits`` set in every entry's general-purpose flags, local and central headers
-    (zipfile resets the flags it writes)."""
-    import struct
-
-    patched = bytearray(data)
-    with zipfile.ZipFile(io.BytesIO(data)) as container:
-        infos = container.infolist()
-    end = patched.rfind(b"PK\x05\x06")
-    position = struct.unpack("<I", patched[end + 16:end + 20])[0]
-    for info in infos:
-        patched[info.header_offset + 6] |= bits
-        patched[position + 8] |= bits
-        lengths = struct.unpack("<HHH", patched[position + 28:position + 34])
-        position += 46 + sum(lengths)
-    return bytes(patched)
-
-
 def npy(array: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     np.lib.format.write_array(buffer, array, allow_pickle=False)
@@ -99,8 +93,10 @@ def edited(source: Path, target: Path, header_edit=None, arrays: dict | None = N
     text = json.dumps(header)
     if raw is not None:
         text = text.replace('"\\u0000RAW"', raw)
+    present = {name for name, _ in items}
     return write_entries(target, [("header.json", text.encode())] +
-                         [(name, replaced.get(name, data)) for name, data in items[1:]])
+                         [(name, replaced.get(name, data)) for name, data in items[1:]] +
+                         [(name, data) for name, data in replaced.items() if name not in present])
 
 
 def stored(path: Path, name: str) -> np.ndarray:
@@ -202,7 +198,7 @@ def test_unusual_compression_is_refused(files, tmp_path, fields, message):
 
 def test_encrypted_entries_are_refused(files, tmp_path):
     path = tmp_path / "locked.skill"
-    path.write_bytes(with_flag_bits(files["skill"].read_bytes(), 0x1))
+    path.write_bytes(fuzz.with_flag_bits(files["skill"].read_bytes(), 0x1))
     with zipfile.ZipFile(path) as container:
         assert all(info.flag_bits & 0x1 for info in container.infolist())
     refused(path, "skill", "is encrypted")
@@ -273,7 +269,13 @@ def test_bad_header_fields_are_refused_naming_the_field(files, tmp_path, kind, k
 
 def test_a_record_count_that_disagrees_with_the_arrays_is_refused(files, tmp_path):
     path = edited(files["demos"], tmp_path / "fewer.demos", lambda h: h["demonstrations"].pop())
-    refused(path, "demos", r"holds arrays no demonstration record lists \(2 records\)")
+    refused(path, "demos", r"holds arrays no record uses \(the header lists 2 demonstrations\): \['demo2/")
+
+
+@pytest.mark.parametrize("kind", ["skill", "task"])
+def test_arrays_no_record_uses_are_refused(files, tmp_path, kind):
+    path = edited(files[kind], tmp_path / f"extra.{kind}", arrays={"model/extra": np.zeros(3)})
+    refused(path, kind, r"holds arrays no record uses: \['model/extra'\]")
 
 
 ARRAY_CASES = [
@@ -522,3 +524,20 @@ def test_run_on_a_corrupt_report_folder_is_one_line(capsys, tmp_path, content, m
     pytest.importorskip("mujoco")
     (tmp_path / "trial_inputs.json").write_text(content)
     assert message in cli(capsys, "run", tmp_path, "--sequence", "a1")
+
+
+def test_plans_whose_work_exceeds_the_limit_are_refused(files):
+    """A model with durations of thousands of steps at the horizon limit would plan for minutes."""
+    from skillseq.planning.plan import MAX_PLAN_WORK
+
+    model = ss.Task.load(files["task"]).model
+    k = model.n_components
+    slow = ss.TPHSMM(frames=model.frames, factor_frames=model.factor_frames, factor_means=model.factor_means,
+                     factor_covariances=model.factor_covariances, init=model.init, trans=model.trans, exit=model.exit,
+                     duration_mean=np.full(k, 15_000.0), duration_std=np.full(k, 5_000.0), mean_length=20_000)
+    skill = ss.Skill(name="slow", model=slow)
+    assert 20_000 * k * 20_000 > MAX_PLAN_WORK
+    start = time.perf_counter()
+    with pytest.raises(InvalidInput, match=r"T·K·D = .* above the limit MAX_PLAN_WORK = 2.5e\+09"):
+        skill.plan(files["state"])
+    assert time.perf_counter() - start < 5

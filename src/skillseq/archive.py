@@ -119,8 +119,11 @@ def write_archive(path: str | os.PathLike[str], kind: str, version: int, header:
         mode = None
     _remove_stale_temporaries(directory)
     with _signals_raise():
-        temporary = _create_temporary(directory, target.name)
+        temporary = None
         try:
+            # with the signals held back until the name is known, so that the except clause can remove it
+            with _signals_blocked():
+                temporary = _create_temporary(directory, target.name)
             with open(temporary, "r+b") as stream:
                 with zipfile.ZipFile(stream, "w", compression=zipfile.ZIP_DEFLATED) as container:
                     container.writestr(_entry_info(HEADER_ENTRY), header_bytes)
@@ -137,10 +140,12 @@ def write_archive(path: str | os.PathLike[str], kind: str, version: int, header:
         except BaseException:
             # Any failure (also KeyboardInterrupt, or SIGTERM while writing) before the rename: drop the
             # partial temporary file.
-            try:
-                os.unlink(temporary)
-            except FileNotFoundError:
-                pass
+            if temporary is not None:
+                with _signals_blocked():  # a second signal must not interrupt the clean-up
+                    try:
+                        os.unlink(temporary)
+                    except FileNotFoundError:
+                        pass
             raise
     _fsync_directory(directory)
     return path
@@ -198,6 +203,22 @@ def _process_exists(pid: int) -> bool:
     return True
 
 
+_HANDLED_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP", "SIGINT") if hasattr(signal, name))
+
+
+@contextmanager
+def _signals_blocked() -> Iterator[None]:
+    """Hold back SIGTERM, SIGHUP and SIGINT inside the block (delivered when it ends); POSIX only."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _HANDLED_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 class _Terminated(BaseException):
     """SIGTERM (or an unhandled SIGINT/SIGHUP) arrived while a file was being written."""
 
@@ -210,17 +231,13 @@ def _signals_raise() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    names = ("SIGTERM", "SIGHUP", "SIGINT")
     previous, received = {}, []
 
     def handler(number, frame):
         received.append(number)
         raise _Terminated(number)
 
-    for name in names:
-        number = getattr(signal, name, None)
-        if number is None:
-            continue
+    for number in _HANDLED_SIGNALS:
         # Only the default action kills without cleaning up: a handler the program installed itself, or
         # Python's KeyboardInterrupt for SIGINT, already lets the except clause remove the file.
         if signal.getsignal(number) is signal.SIG_DFL:
@@ -450,6 +467,14 @@ def read_archive(path: str | os.PathLike[str], kind: str, max_version: int) -> t
     return header, arrays
 
 
+def check_all_used(arrays: Mapping[str, np.ndarray], used: Mapping[str, Any], where: str, note: str = "") -> None:
+    """Refuse a file holding arrays its records do not use (data that loading would silently drop)."""
+    unused = sorted(set(arrays) - set(used))
+    if unused:
+        raise InvalidModelFile(f"{where}: holds arrays no record uses{note}: {unused[:5]}"
+                               f"{' ...' if len(unused) > 5 else ''}")
+
+
 def _check_directory_size(path: Path, stream: Any, size: int, limits: ReadLimits) -> None:
     """Refuse a zip whose end record announces more entries than allowed, before zipfile builds one object
     per entry (a central directory of millions of tiny entries would otherwise fill the memory)."""
@@ -655,4 +680,6 @@ class Archived:
         """Read a file of the class's kind; corrupt, truncated, foreign, newer or inconsistent files raise
         :class:`InvalidModelFile` naming the file and the problem."""
         header, arrays = read_archive(path, cls.FILE_KIND, cls.FILE_VERSION)
-        return cls.from_record(header, arrays, f"{path}")  # type: ignore[attr-defined]
+        loaded = cls.from_record(header, arrays, f"{path}")  # type: ignore[attr-defined]
+        check_all_used(arrays, loaded.to_record()[1], f"{path}")
+        return loaded

@@ -138,7 +138,7 @@ def load_demonstrations(path: str | Path) -> list[Demonstration]:
     records = header.get("demonstrations")
     if not isinstance(records, list) or not records:
         raise InvalidModelFile(f"{path}: header field 'demonstrations' must be a non-empty list")
-    demonstrations, used = [], set()
+    demonstrations, used = [], {}
     for i, record in enumerate(records):
         where = f"{path}: demonstration {i}"
         try:
@@ -160,12 +160,9 @@ def load_demonstrations(path: str | Path) -> list[Demonstration]:
             objects = {name: validation.real_array(arrays[key], f"{where}: object '{name}'", (n_samples, 7),
                                                    InvalidModelFile)
                        for name, key in zip(names, keys[1:])}
-            used.update(keys)
+            used.update(dict.fromkeys(keys))
             demonstrations.append(Demonstration(robot=robot, objects=objects, dt=record["dt"], label=label))
         except InvalidDemonstration as exc:
             raise InvalidDemonstration(f"{where}: {exc}") from None
-    unused = sorted(set(arrays) - used)
-    if unused:
-        raise InvalidModelFile(f"{path}: holds arrays no demonstration record lists ({len(records)} records): "
-                               f"{unused[:5]}{' ...' if len(unused) > 5 else ''}")
+    archive.check_all_used(arrays, used, f"{path}", f" (the header lists {len(records)} demonstrations)")
     return demonstrations

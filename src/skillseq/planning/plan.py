@@ -36,6 +36,11 @@ from skillseq.models.tphsmm import TPHSMM
 from skillseq.planning.viterbi import HSMMGraph, Segment, hsmm_graph, hsmm_viterbi, viterbi_observed
 from skillseq.stats import gaussian
 
+MAX_PLAN_WORK = 2.5e9
+"""Largest T·K·D_max (steps × components × longest duration) one plan may take: about 10 s of Viterbi on
+one core (docs/file-formats.md, "Limits"). The paper's largest task (K = 492, T = 521, D ≤ T) needs at most
+1.4e8; a hostile file with durations of thousands of steps is refused instead of planned for minutes."""
+
 
 @dataclass(frozen=True, eq=False)
 class ComponentPlan:
@@ -158,7 +163,8 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
     Raises:
         UnknownFrame: a frame of the model is missing from ``frame_poses``.
         InfeasibleHorizon: no path of T steps exists.
-        InvalidInput: a bad ``current``.
+        InvalidInput: a bad ``current``, a horizon above ``validation.MAX_HORIZON``, or a plan whose work
+            T·K·D_max exceeds :data:`MAX_PLAN_WORK`.
     """
     horizon = model.mean_length if horizon is None else validation.horizon(horizon)
     restrict_final = validation.flag(restrict_final, "restrict_final")
@@ -167,10 +173,12 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
     prepared = _prepared(model)
     if current is None:
         graph, durations = prepared.graph, _duration_table(model, prepared, horizon)
+        _check_work(horizon, model.n_components, durations.shape[1])
     else:
         component = _entry_component(current, model.n_components)
         # the table must reach e + T so that the remaining duration can fill the horizon
         durations = _duration_table(model, prepared, horizon + int(current[1]))
+        _check_work(horizon, model.n_components + 1, durations.shape[1])
         graph, durations = _entered(prepared.graph, durations, component, int(current[1]))
         values = np.concatenate([values, values[:, component:component + 1]], axis=1)
     result = viterbi_observed(graph, durations, horizon, rows, values, restrict_final)
@@ -183,6 +191,14 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
                     for s in segments]
     return ComponentPlan(path=path, segments=segments, log_likelihood=result.log_likelihood, means=means[path],
                          covariances=covariances[path])
+
+
+def _check_work(horizon: int, n_components: int, longest: int) -> None:
+    work = horizon * n_components * longest
+    if work > MAX_PLAN_WORK:
+        raise InvalidInput(f"horizon: planning T={horizon} steps over K={n_components} components with durations "
+                           f"up to D={longest} steps takes T·K·D = {work:.3g} steps, above the limit MAX_PLAN_WORK = "
+                           f"{MAX_PLAN_WORK:.3g} (about 10 s); shorten the horizon or the durations")
 
 
 def _entry_component(current: object, n_components: int) -> int:
