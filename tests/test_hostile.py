@@ -505,7 +505,7 @@ def test_show_refuses_hostile_files_in_one_line(files, capsys, tmp_path):
     (tmp_path / "folder.skill").mkdir()
     assert "not a zip archive" in cli(capsys, "show", tmp_path / "text.skill")
     assert "not a regular file" in cli(capsys, "show", tmp_path / "folder.skill")
-    assert "is a skillseq 'task' file" in cli(capsys, "show", files["task"])
+    assert "is a skillseq 'demonstrations' file" in cli(capsys, "show", files["demos"])
 
 
 def test_an_output_folder_that_is_a_file_is_one_line(capsys, tmp_path):
