@@ -110,7 +110,7 @@ class Candidate:
 
     Attributes:
         names: the skills' names in order.
-        log_likelihood: the score, ``plan_log_likelihood`` (which includes the object-goal terms; module
+        log_likelihood: the score: the log-likelihood of the scoring plan, object-goal terms included (module
             docstring).
         task: the composed :class:`Task`, ready to plan or execute.
         goal_log_likelihood: the object-goal part of the score at the plan's final component (0 without).
