@@ -32,19 +32,19 @@ import threading
 import time
 import zipfile
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, ClassVar, Mapping
+from typing import Any, BinaryIO, ClassVar, Mapping
 
 import numpy as np
 
 from skillseq import strictjson, validation
 from skillseq.errors import InvalidInput, InvalidModelFile
 
-__all__ = ["Archived", "FORMAT", "HEADER_ENTRY", "RESERVED_KEYS", "ReadLimits", "DEFAULT_LIMITS", "read_limits",
+__all__ = ["Archived", "write_atomically", "FORMAT", "HEADER_ENTRY", "RESERVED_KEYS", "ReadLimits", "DEFAULT_LIMITS", "read_limits",
            "current_limits", "write_archive", "read_archive"]
 
 FORMAT = "skillseq"
@@ -108,6 +108,28 @@ def write_archive(path: str | os.PathLike[str], kind: str, version: int, header:
     prepared = _prepare_arrays(arrays, path)
     header_bytes = _header_bytes(path, kind, int(version), header, prepared)
 
+    def write(stream: BinaryIO) -> None:
+        with zipfile.ZipFile(stream, "w", compression=zipfile.ZIP_DEFLATED) as container:
+            container.writestr(_entry_info(HEADER_ENTRY), header_bytes)
+            for name, array in prepared.items():
+                info = _entry_info(name + _ARRAY_SUFFIX)
+                # zip64 must be declared up front for entries that may exceed 2 GiB.
+                with container.open(info, "w", force_zip64=array.nbytes > 2**30) as entry:
+                    np.lib.format.write_array(entry, array, allow_pickle=False)
+
+    return write_atomically(path, write)
+
+
+def write_atomically(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]) -> Path:
+    """Create or replace the file ``path`` with what ``write(stream)`` writes, atomically: a crash, a signal or
+    an exception leaves the old file or the new one, never a partial file, and no temporary file behind.
+
+    The data go to a temporary file beside the target, are flushed and fsynced, and the temporary file is
+    renamed over the target (:func:`os.replace`); the directory is fsynced too. A symbolic link is written
+    through to its target, the mode of a replaced file is kept, and stale temporaries of killed writers are
+    removed first. Used for archives and for every other file skillseq writes (e.g. exported references).
+    """
+    path = Path(path)
     # Write through a symbolic link to its target (replacing the link itself would cut it), keep the mode
     # of the file being replaced, and put the temporary file beside the real target: os.replace is atomic
     # only within one file system.
@@ -125,13 +147,7 @@ def write_archive(path: str | os.PathLike[str], kind: str, version: int, header:
             with _signals_blocked():
                 temporary = _create_temporary(directory, target.name)
             with open(temporary, "r+b") as stream:
-                with zipfile.ZipFile(stream, "w", compression=zipfile.ZIP_DEFLATED) as container:
-                    container.writestr(_entry_info(HEADER_ENTRY), header_bytes)
-                    for name, array in prepared.items():
-                        info = _entry_info(name + _ARRAY_SUFFIX)
-                        # zip64 must be declared up front for entries that may exceed 2 GiB.
-                        with container.open(info, "w", force_zip64=array.nbytes > 2**30) as entry:
-                            np.lib.format.write_array(entry, array, allow_pickle=False)
+                write(stream)
                 if mode is not None:
                     os.chmod(stream.fileno(), mode)
                 stream.flush()

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import io
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from skillseq import archive
 from skillseq.errors import InvalidInput
 from skillseq.execution import Reference
 from skillseq.planning import lqt
@@ -70,22 +70,6 @@ def write_reference(path: str | os.PathLike[str], reference: Reference, plan: Pl
         np.savez(buffer, t=time, states=states, velocities=np.asarray(reference.velocities, dtype=float),
                  skill=skills, component=components, dt=np.array(reference.dt))
         data = buffer.getvalue()
-    _write_atomically(path, data)
+    archive.write_atomically(path, lambda stream: stream.write(data))
     return path
 
-
-def _write_atomically(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside ``path``, flush it to disk, then rename it over ``path``."""
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(descriptor, "wb") as stream:
-            stream.write(data)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        try:
-            os.unlink(temporary)
-        except FileNotFoundError:
-            pass
-        raise
