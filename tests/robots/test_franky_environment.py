@@ -217,3 +217,50 @@ def test_record_demonstration_on_the_fake_robot(fake):
 def test_robots_module_imports_without_franky(monkeypatch):
     monkeypatch.setitem(sys.modules, "franky", None)
     assert robots_franky.twist_from_tangent(np.r_[0, 0, 0, 1.0, 0, 0, 0], np.zeros(6))[0].shape == (3,)
+
+
+def test_cli_record_on_the_fake_robot(fake, tmp_path, capsys):
+    from skillseq import cli
+    from skillseq.demonstration import load_demonstrations
+    objects = tmp_path / "objects.json"
+    objects.write_text('{"objects": {"cap": [0.5, 0.0, 0.1, 1, 0, 0, 0]}}')
+    out = tmp_path / "grasp.demos"
+    arguments = ["record", "--robot", "robot", "--duration", "0.1", "--objects", str(objects), "-o", str(out)]
+    assert cli.main(arguments + ["--count", "2", "--label", "top"]) == 0
+    assert cli.main(arguments + ["--append"]) == 0
+    demos = load_demonstrations(out)
+    assert [demo.n_samples for demo in demos] == [6, 6, 6] and [demo.label for demo in demos] == ["top", "top", None]
+    np.testing.assert_allclose(demos[0].objects["cap"][0], [0.5, 0.0, 0.1, 1, 0, 0, 0])
+    assert "3 demonstrations in" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--count", "0"], "--count: must be at least 1"),
+    (["--objects", "missing.json"], "missing.json"),
+    (["--pose-source", "nomodule"], "--pose-source: expected MODULE:FUNCTION"),
+    (["--pose-source", "json:nofunction"], "--pose-source: cannot load 'json:nofunction'"),
+])
+def test_cli_record_bad_input(fake, tmp_path, capsys, extra, message):
+    from skillseq import cli
+    status = cli.main(["record", "--robot", "robot", "--duration", "0.1", "-o", str(tmp_path / "x.demos"), *extra])
+    assert status == 2
+    error = capsys.readouterr().err
+    assert error.startswith("skillseq: error:") and message in error and error.count("\n") == 1
+
+
+def test_cli_record_reports_robot_errors_with_status_1(fake, tmp_path, capsys, monkeypatch):
+    from skillseq import cli
+
+    def refuse(*args, **kwargs):
+        raise fake.CommandException("libfranka: Connection refused")
+    monkeypatch.setattr(fake, "Robot", refuse)
+    status = cli.main(["record", "--robot", "10.0.0.9", "--duration", "0.1", "-o", str(tmp_path / "x.demos")])
+    assert status == 1
+    assert "connecting to the robot at 10.0.0.9: CommandException: libfranka: Connection refused" in capsys.readouterr().err
+
+
+def test_cli_record_without_the_extra(monkeypatch, tmp_path, capsys):
+    from skillseq import cli
+    monkeypatch.setitem(sys.modules, "franky", None)
+    assert cli.main(["record", "--robot", "r", "--duration", "1", "-o", str(tmp_path / "x.demos")]) == 2
+    assert "pip install 'skillseq[franka]'" in capsys.readouterr().err

@@ -20,11 +20,12 @@ pytest.importorskip("franky_sim", reason="franky-sim is not installed (the frank
 from skillseq import cli  # noqa: E402
 from skillseq.demonstration import load_demonstrations  # noqa: E402
 from skillseq.errors import InvalidInput  # noqa: E402
-from skillseq.execution import Reference  # noqa: E402
+from skillseq.execution import Reference, execute  # noqa: E402
 from skillseq.geometry import frames, manifold, quaternion  # noqa: E402
 from skillseq.robots.franky import FrankyEnvironment, ControllerOptions  # noqa: E402
 from skillseq.robots.recording import record_demonstration  # noqa: E402
 from skillseq.skill import Skill  # noqa: E402
+from skillseq.task import Task  # noqa: E402
 from tests.robots.franky_sim_server import running_server, smoothstep  # noqa: E402
 
 pytestmark = pytest.mark.franka
@@ -146,6 +147,20 @@ def test_learned_skill_reproduced_on_the_robot_ends_where_demonstrated(cell, rec
     assert result.info["final_error"] < 0.001
     np.testing.assert_allclose(result.info["errors"],
                                np.linalg.norm(result.states[:, :3] - reference.states[:, :3], axis=1))
+
+
+def test_execute_runs_alg2_through_the_environment(cell, recordings):
+    """The same skill as a one-skill task through skillseq.execute: observe, plan, re-observe, track."""
+    server, env, targets, home = cell
+    task = Task.compose([Skill.learn("reach", recordings, frames=["target", "r"], n_components=4, seed=0)])
+    env.move_to(home)
+    targets.pose = target_pose(0.50, -0.05, -0.25)
+    result = execute(task, env)
+    ends = np.stack([frames.to_local(demo.objects["target"][-1], demo.robot[-1, :7]) for demo in recordings])
+    expected = frames.compose(targets.pose, ends.mean(axis=0))      # positions only: the mean of the ends
+    assert np.linalg.norm(result.final_state.robot[:3] - expected[:3]) < POSITION_TOLERANCE
+    assert result.max_position_error < 0.01
+    env.move_to(home)
 
 
 def test_impedance_tracking_follows_a_reference_with_rotation(cell):

@@ -234,8 +234,10 @@ def _robot_errors(what: str, error: type[RobotError] = MotionError) -> Iterator[
 
 
 def _is_franky_exception(exc: BaseException) -> bool:
+    """franky's own exception types, and the bare RuntimeError its bindings raise for C++ exceptions they do not
+    translate (e.g. ``RuntimeError: Net Exception`` when the robot's connection breaks)."""
     module = type(exc).__module__ or ""
-    return module == "franky" or module.startswith("franky.")
+    return module == "franky" or module.startswith("franky.") or type(exc) is RuntimeError
 
 
 def _is_preemption(exc: BaseException) -> bool:
