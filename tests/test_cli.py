@@ -104,3 +104,26 @@ def test_learn_without_counts_finds_them_and_show_reports_the_choice(files, caps
     assert "branches: 2 found from the demonstrations (B=1: BIC" in printed
     skill = ss.Skill.load(files / "auto.skill")
     assert f"components: K = {skill.model.n_components} chosen by BIC (K=6:" in printed
+
+
+def test_plan_passes_every_tracking_option_to_the_lqt(files, tmp_path):
+    """plan --out with every TrackingOptions flag writes the reference the library computes with them."""
+    if not (files / "grasp.task").exists():
+        assert main(["learn", str(files / "grasp.demos"), "--name", "grasp", "--frames", "cap", "--components", "6",
+                     "--branches", "2", "-o", str(files / "grasp.skill")]) == 0
+        assert main(["compose", str(files / "grasp.skill"), "-o", str(files / "grasp.task")]) == 0
+    out = tmp_path / "reference.npz"
+    assert main(["plan", str(files / "grasp.task"), "--state", str(files / "state.json"), "--goal",
+                 str(files / "goal.json"), "--out", str(out), "--control-weight", "0.5",
+                 "--terminal-velocity-weight", "1e4", "--b-mode", "exact", "--max-passes", "3",
+                 "--lqt-tol", "1e-3"]) == 0
+    task = ss.Task.load(files / "grasp.task")
+    from skillseq.cli import read_goal, read_state
+    plan = task.plan(read_state(files / "state.json"), goal=read_goal(files / "goal.json"))
+    options = ss.TrackingOptions(control_weight=0.5, terminal_velocity_weight=1e4, b_mode="exact", max_passes=3,
+                                 tol=1e-3)
+    expected = ss.planning.lqt.track(plan.means, plan.covariances, plan.state.robot, dt=task.dt, options=options)
+    with np.load(out) as written:
+        np.testing.assert_array_equal(written["states"], expected.states)
+    default = ss.planning.lqt.track(plan.means, plan.covariances, plan.state.robot, dt=task.dt)
+    assert not np.array_equal(default.states, expected.states)

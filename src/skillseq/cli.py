@@ -307,15 +307,28 @@ def _compose(arguments: argparse.Namespace) -> int:
 
 def _tracking_arguments(parser: argparse.ArgumentParser) -> None:
     from skillseq.planning.lqt import TrackingOptions
+    from skillseq.planning.lqt.options import B_MODES
     defaults = TrackingOptions()
     parser.add_argument("--control-weight", type=float, default=defaults.control_weight,
                         help=f"r of the LQT's control cost R = r I: larger is smoother and slower (default "
                         f"{defaults.control_weight:g})")
+    parser.add_argument("--terminal-velocity-weight", type=float, default=defaults.terminal_velocity_weight,
+                        help=f"q_v of the LQT's final velocity cost: larger brings the reference to rest (default "
+                        f"{defaults.terminal_velocity_weight:g})")
+    parser.add_argument("--b-mode", choices=B_MODES, default=defaults.b_mode,
+                        help=f"the LQT's input matrix: paper = [0; dt I] as printed, exact = [dt²/2 I; dt I] "
+                        f"(default {defaults.b_mode})")
+    parser.add_argument("--max-passes", type=int, default=defaults.max_passes,
+                        help=f"Riccati passes at most (default {defaults.max_passes})")
+    parser.add_argument("--lqt-tol", type=float, default=defaults.tol,
+                        help=f"the LQT's convergence threshold on the nominal change (default {defaults.tol:g})")
 
 
 def _tracking(arguments: argparse.Namespace):
     from skillseq.planning.lqt import TrackingOptions
-    return TrackingOptions(control_weight=arguments.control_weight)
+    return TrackingOptions(control_weight=arguments.control_weight,
+                           terminal_velocity_weight=arguments.terminal_velocity_weight, b_mode=arguments.b_mode,
+                           max_passes=arguments.max_passes, tol=arguments.lqt_tol)
 
 
 def _plan(arguments: argparse.Namespace) -> int:
