@@ -28,8 +28,8 @@ must return the same names every time.
 **Tracking.** :meth:`FrankyEnvironment.track` follows a reference ``(T, 8)`` sampled every ``dt``:
 
 * ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through the samples (one waypoint
-  every ``waypoint_period``), each with the reference's velocity and the reference's time to it as
-  minimum time — the robot's own motion generator
+  every ``waypoint_period``), each with the reference's velocity there (:func:`reference_velocities`, from
+  the states themselves) and the reference's time to it as minimum time — the robot's own motion generator
   and joint impedance controller, which never goes faster than the reference and slows down where the
   dynamics limits (scaled by ``dynamics_factor``) demand;
 * ``mode="impedance"``: franky's client-side ``CartesianImpedanceTrackingMotion`` (torque control
@@ -43,9 +43,9 @@ more than ``GripperOptions.tolerance`` (and no gripper command is running) a ``g
 waited for.
 
 **Errors.** Every exception franky raises in a robot call becomes a :class:`skillseq.errors.MotionError`
-(gripper calls: :class:`~skillseq.errors.GripperError`) whose message starts with the franky
-exception's type and carries its text, e.g. ``ControlException: libfranka: Move command aborted:
-motion aborted by reflex! ["cartesian_reflex"]``. After a reflex, :meth:`FrankyEnvironment.recover`
+(gripper calls: :class:`~skillseq.errors.GripperError`) whose message names the call, the franky
+exception's type and its text, e.g. ``track (CartesianWaypointMotion): ControlException: libfranka: Move
+command aborted: motion aborted by reflex! ["cartesian_reflex"]``. After a reflex, :meth:`FrankyEnvironment.recover`
 runs the robot's automatic error recovery.
 """
 
@@ -143,14 +143,13 @@ class ControllerOptions:
         dynamics_factor: fraction (0, 1] of the robot's velocity/acceleration/jerk limits for the waypoint
             motion. Keep it at 1: the reference itself sets the pace (and is checked against ``max_speed``);
             a waypoint whose velocity the scaled limits cannot reach makes the motion generator fall far
-            behind (measured on franky-sim: 0.2 turned a 2.6 s reference with 2.9 m/s² peaks into 10 s).
+            behind (docs/real-robot.md has the measurement).
         max_speed, max_angular_speed: m/s and rad/s; a reference moving the TCP faster anywhere is refused
             before the robot moves.
         move_dynamics_factor: fraction of the limits for :meth:`FrankyEnvironment.move_to` (point-to-point).
         waypoint_period: seconds between two waypoints (every ``round(period/dt)``-th reference sample and the
             last). The motion generator reaches each waypoint with the reference's velocity but zero
-            acceleration, which costs time at every waypoint: on franky-sim a 2.6 s reproduction lagged up to
-            17.5 mm with a waypoint every sample (20 ms) and 4.5 mm with one every 0.1 s.
+            acceleration, which costs time at every waypoint, so fewer waypoints lag less (docs/real-robot.md).
         translational_stiffness, rotational_stiffness: N/m and Nm/rad of the impedance controller
             (critically damped).
         settle: seconds to hold the last reference sample after its end (impedance; waypoints always
@@ -381,12 +380,14 @@ class FrankyEnvironment:
         checked = (validation.robot_states(target, "move_to target", ndim=1) if target.shape == (8,)
                    else validation.object_poses(target, "move_to target", ndim=1))
         self._check_workspace(checked[None, :3], "move_to target")
+        with_gripper = checked.shape == (8,) and self.gripper is not None
+        if with_gripper:
+            self._check_openings(checked[7:8])
         local, _ = self._base_frame_poses(checked[None, :7])
         with _robot_errors("move_to"):
             self.robot.move(franky.CartesianMotion(affine_from_pose(local[0]),
                                                    relative_dynamics_factor=self.controller.move_dynamics_factor))
-        if checked.shape == (8,) and self.gripper is not None:
-            self._check_openings(checked[None, 7:8])
+        if with_gripper:
             future = self._gripper_command(float(checked[7]))
             self._gripper_result(future, "move_to")
         return self.robot_state()
