@@ -119,3 +119,50 @@ def test_log_then_exp_is_identity_up_to_sign(x, y):
     back = manifold.exp(x, manifold.log(x, y))
     np.testing.assert_allclose(np.abs(back[3:7] @ y[3:7]), 1.0, atol=1e-9)
     np.testing.assert_allclose(back[[0, 1, 2, 7]], y[[0, 1, 2, 7]], atol=1e-9)
+
+
+def _rotvec_log(q):
+    """½ · scipy's rotation vector: Log_e of a unit quaternion (w first), independent of the library."""
+    from scipy.spatial.transform import Rotation
+    return 0.5 * Rotation.from_quat(np.c_[q[:, 1:], q[:, 0]]).as_rotvec()
+
+
+def _rotvec_exp(w):
+    from scipy.spatial.transform import Rotation
+    xyzw = Rotation.from_rotvec(2 * w).as_quat()
+    return np.c_[xyzw[:, 3], xyzw[:, :3]]
+
+
+def _rotvec_compose(a, b):
+    from scipy.spatial.transform import Rotation
+    xyzw = (Rotation.from_quat(np.c_[a[:, 1:], a[:, 0]]) * Rotation.from_quat(np.c_[b[:, 1:], b[:, 0]])).as_quat()
+    return np.c_[xyzw[:, 3], xyzw[:, :3]]
+
+
+def test_log_jacobian_is_the_derivative_along_right_perturbations(rng):
+    """D(u) = ∂/∂δ Log_e(Exp_e(u) ⊗ Exp_e(δ)) at 0, by central differences of scipy rotations; also at
+    ‖u‖ below the series switch (1e-2) and close to the cut locus π/2."""
+    u = rng.normal(size=(40, 3))
+    u *= np.r_[rng.uniform(0.02, np.pi / 2 - 0.05, 36), 1e-3, 5e-3, 1e-6, 0.0][:, None] / np.maximum(
+        np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+    base, h = _rotvec_exp(u), 1e-6
+    numeric = np.stack([(_rotvec_log(_rotvec_compose(base, _rotvec_exp(np.tile(h * e, (40, 1)))))
+                         - _rotvec_log(_rotvec_compose(base, _rotvec_exp(np.tile(-h * e, (40, 1)))))) / (2 * h)
+                        for e in np.eye(3)], axis=-1)
+    np.testing.assert_allclose(manifold.quat_log_jacobian(u), numeric, atol=1e-8)
+
+
+def test_exp_jacobian_is_the_derivative_of_exp_in_body_coordinates(rng):
+    """Exp_e(w + ε) = Exp_e(w) ⊗ Exp_e(J(w) ε): J by central differences, and J(u)⁻¹ = D(u)."""
+    w = rng.normal(size=(40, 3))
+    w *= np.r_[rng.uniform(0.02, 3.0, 37), 5e-3, 1e-6, 0.0][:, None] / np.maximum(
+        np.linalg.norm(w, axis=1, keepdims=True), 1e-300)
+    base, h = _rotvec_exp(w), 1e-6
+    conjugate = base * np.array([1, -1, -1, -1])
+    numeric = np.stack([(_rotvec_log(_rotvec_compose(conjugate, _rotvec_exp(w + h * e)))
+                         - _rotvec_log(_rotvec_compose(conjugate, _rotvec_exp(w - h * e)))) / (2 * h)
+                        for e in np.eye(3)], axis=-1)
+    np.testing.assert_allclose(manifold.quat_exp_jacobian(w), numeric, atol=1e-8)
+    inside = w[np.linalg.norm(w, axis=1) < np.pi / 2]
+    np.testing.assert_allclose(manifold.quat_exp_jacobian(inside) @ manifold.quat_log_jacobian(inside),
+                               np.broadcast_to(np.eye(3), (len(inside), 3, 3)), atol=1e-12)

@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from skillseq.errors import NumericalError
 from skillseq.geometry import manifold
 from skillseq.stats import gaussian
-from skillseq.stats.product import gaussian_product, gaussian_product_reference
+from skillseq.stats.product import gaussian_product, product_mode, product_mode_reference
 from tests.conftest import poses, random_poses, random_robot_states, random_spd, robot_points
 
 
@@ -112,7 +112,10 @@ def test_product_is_independent_of_factor_order(seed):
     means = manifold.exp(center, 0.4 * rng.normal(size=(3, 7)))
     covs = np.stack([random_spd(rng, 7, 0.1) for _ in range(3)])
     order = rng.permutation(3)
-    mean_a, cov_a = gaussian_product(means, covs)
+    mean_a, cov_a, report = product_mode(means, covs)
+    # Where J's infimum lies on a cut locus (J jumps there; see stats.product) the point where a run
+    # stopped next to it is not claimed to be unique.
+    assume(not report.on_cut)
     mean_b, cov_b = gaussian_product(means[order], covs[order])
     np.testing.assert_allclose(manifold.log(mean_a, mean_b), 0.0, atol=1e-8)
     np.testing.assert_allclose(cov_a, cov_b, atol=1e-8)
@@ -124,7 +127,8 @@ def test_product_commutes_with_frame_action(frame, center, seed):
     rng = np.random.default_rng(seed)
     means = manifold.exp(center, 0.3 * rng.normal(size=(2, 7)))
     covs = np.stack([random_spd(rng, 7, 0.1) for _ in range(2)])
-    mean, cov = gaussian_product(means, covs)
+    mean, cov, report = product_mode(means, covs)
+    assume(not report.on_cut)
     moved_means, moved_covs = gaussian.transform(means, covs, frame)
     moved_mean, moved_cov = gaussian_product(moved_means, moved_covs)
     expected_mean, expected_cov = gaussian.transform(mean, cov, frame)
@@ -156,8 +160,8 @@ def test_product_of_half_turn_apart_factors_converges_without_warning():
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.integers(1, 4), st.sampled_from([0.05, 0.4, 1.5]))
 def test_compiled_product_equals_the_numpy_reference(seed, n_products, n_factors, spread):
-    """The per-component compiled iteration and the batched numpy one reach the same product, with masks,
-    broad factors far apart (line search active) and single factors (returned exactly)."""
+    """The per-run compiled search and the batched numpy one keep the same minimum, with masks, broad
+    factors far apart (global search and line search active) and single factors (returned exactly)."""
     rng = np.random.default_rng(seed)
     center = random_robot_states(rng, 1)[0]
     means = manifold.exp(center, spread * rng.normal(size=(n_products, n_factors, 7)))
@@ -168,9 +172,13 @@ def test_compiled_product_equals_the_numpy_reference(seed, n_products, n_factors
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)   # both warn alike on a hard product; compared below
-        mean, cov = gaussian_product(means, covs, mask)
-        expected_mean, expected_cov = gaussian_product_reference(means, covs, mask)
-    np.testing.assert_allclose(manifold.log(expected_mean, mean), 0.0, atol=1e-7)
-    np.testing.assert_allclose(cov, expected_cov, rtol=1e-6, atol=1e-9)
+        mean, cov, report = product_mode(means, covs, mask)
+        expected_mean, expected_cov, expected = product_mode_reference(means, covs, mask)
+    regular = ~report.on_cut & ~expected.on_cut
+    np.testing.assert_allclose(report.objective, expected.objective, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(manifold.log(expected_mean[regular], mean[regular]), 0.0, atol=1e-6)
+    np.testing.assert_allclose(cov[regular], expected_cov[regular], rtol=1e-5, atol=1e-9)
+    np.testing.assert_array_equal(report.converged, expected.converged)
     alone = mask.sum(axis=1) == 1
     np.testing.assert_array_equal(mean[alone], means[alone][mask[alone]])
+    np.testing.assert_array_equal(cov[alone], covs[alone][mask[alone]])

@@ -10,6 +10,8 @@ A tangent vector ``w`` of S³ at ``x`` stands for the embedded vector ``x ⊗ (0
 * ``Log_x(y) = Log_e(x* ⊗ y)`` with the hemisphere of ``y`` chosen nearest ``x`` (double cover), so
   ``‖Log_x(y)‖ ∈ [0, π/2]`` is half the rotation angle between ``x`` and ``y``.
 * transport ``Γ_{x→y} = Rot(−Log_x(y))`` (§2.3), a rotation of the S³ block; identity elsewhere.
+* derivatives of Exp and Log on S³ (:func:`quat_exp_jacobian`, :func:`quat_log_jacobian`): the right
+  Jacobian of SO(3) and its inverse at the rotation vector 2w, in S³ units.
 
 Everything is batched over leading axes and exact near zero angle.
 """
@@ -68,18 +70,63 @@ def sphere_log(q: np.ndarray) -> np.ndarray:
     return v * scale[..., None]
 
 
+def _skew(w: np.ndarray) -> np.ndarray:
+    """Cross-product matrices ``[w]×`` of ``(..., 3)``, shape ``(..., 3, 3)``."""
+    zero = np.zeros(w.shape[:-1])
+    return np.stack([
+        np.stack([zero, -w[..., 2], w[..., 1]], -1),
+        np.stack([w[..., 2], zero, -w[..., 0]], -1),
+        np.stack([-w[..., 1], w[..., 0], zero], -1),
+    ], axis=-2)
+
+
 def rotation_exp(r: np.ndarray) -> np.ndarray:
     """Rodrigues' formula ``exp([r]×) = I + sinc θ [r]× + ½ sinc²(θ/2) [r]×²``, ``(..., 3)`` → ``(..., 3, 3)``."""
     r = np.asarray(r, dtype=float)
     theta = np.linalg.norm(r, axis=-1)[..., None, None]
-    zero = np.zeros(r.shape[:-1])
-    skew = np.stack([
-        np.stack([zero, -r[..., 2], r[..., 1]], -1),
-        np.stack([r[..., 2], zero, -r[..., 0]], -1),
-        np.stack([-r[..., 1], r[..., 0], zero], -1),
-    ], axis=-2)
+    skew = _skew(r)
     half_sinc = _sinc(theta / 2)
     return np.eye(3) + _sinc(theta) * skew + 0.5 * half_sinc**2 * (skew @ skew)
+
+
+def quat_log_jacobian(u: np.ndarray) -> np.ndarray:
+    """Derivative of ``Log_e`` along a right perturbation, ``(..., 3)`` → ``(..., 3, 3)``.
+
+    For ``r = Exp_e(u)`` (‖u‖ ≤ π/2), ``Log_e(r ⊗ Exp_e(δ)) = u + D(u) δ + O(δ²)`` with
+
+        D(u) = I + [u]× + c(α) [u]×²,   α = ‖u‖,   c(α) = (1 − α cot α) / α²  (→ 1/3 + α²/45 at 0),
+
+    the inverse right Jacobian of SO(3) at the rotation vector 2u written in S³ units. D is the
+    rotation ``Rot(u)`` times a stretch by ``α / sin α`` across u.
+    """
+    u = np.asarray(u, dtype=float)
+    alpha = np.linalg.norm(u, axis=-1)
+    small = alpha < 1e-2
+    safe = np.where(small, 1.0, alpha)
+    a2 = alpha**2
+    coefficient = np.where(small, 1 / 3 + a2 / 45 + 2 * a2**2 / 945, (1 - safe / np.tan(safe)) / safe**2)
+    skew = _skew(u)
+    return np.eye(3) + skew + coefficient[..., None, None] * (skew @ skew)
+
+
+def quat_exp_jacobian(w: np.ndarray) -> np.ndarray:
+    """Derivative of ``Exp_e`` in body coordinates, ``(..., 3)`` → ``(..., 3, 3)``.
+
+    ``Exp_e(w + ε) = Exp_e(w) ⊗ Exp_e(J(w) ε) + O(ε²)`` with, β = ‖w‖,
+
+        J(w) = I − (sin²β / β²) [w]× + ((2β − sin 2β) / (2β³)) [w]×²   (coefficients → 1, 2/3 at 0),
+
+    the right Jacobian of SO(3) at the rotation vector 2w in S³ units; ``J(u)⁻¹ = D(u)`` of
+    :func:`quat_log_jacobian`.
+    """
+    w = np.asarray(w, dtype=float)
+    beta = np.linalg.norm(w, axis=-1)
+    small = beta < 1e-2
+    safe = np.where(small, 1.0, beta)
+    b2 = beta**2
+    second = np.where(small, 2 / 3 - 2 * b2 / 15 + 4 * b2**2 / 315, (2 * safe - np.sin(2 * safe)) / (2 * safe**3))
+    skew = _skew(w)
+    return np.eye(3) - (_sinc(beta) ** 2)[..., None, None] * skew + second[..., None, None] * (skew @ skew)
 
 
 def exp(x: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -157,16 +157,16 @@ class TPHSMM:
         frames_used = self.factor_frames[rows]
         factor_poses = np.where(mask[..., None], poses[np.where(mask, frames_used, 0)], IDENTITY_POSE)
         means, covariances = gaussian.transform(self.factor_means[rows], self.factor_covariances[rows], factor_poses)
-        local_precisions, log_dets = self._factor_precisions
+        local_precisions = self._factor_precisions
         jacobian = tangent_jacobian(factor_poses, 8)
         precisions = jacobian @ local_precisions[rows] @ np.swapaxes(jacobian, -1, -2)
-        return gaussian_product(means, covariances, mask, precisions=precisions, log_dets=log_dets[rows])
+        return gaussian_product(means, covariances, mask, precisions=precisions)
 
     @cached_property
-    def _factor_precisions(self) -> tuple[np.ndarray, np.ndarray]:
-        """Σ⁻¹ ``(K, F, 7, 7)`` and log det Σ ``(K, F)`` of the factors in their frames (padding: identity)."""
+    def _factor_precisions(self) -> np.ndarray:
+        """Σ⁻¹ ``(K, F, 7, 7)`` of the factors in their frames (padding: identity)."""
         padded = np.where(self.factor_mask[..., None, None], self.factor_covariances, np.eye(7))
-        return gaussian.precision(padded), gaussian.log_det(padded)
+        return gaussian.precision(padded)
 
     def duration_log_pmf(self, horizon: int) -> np.ndarray:
         """``log p_k(d)`` for d = 1..D_max (docs/theory.md §6.6), shape ``(K, D_max)``."""
