@@ -7,8 +7,9 @@ REPORT/skills/). Initial states are drawn as in the main job's trials (seeded; s
 flat-right caps in turn, good and defective alternating; the robot at a random start above the work area;
 perception noise at its default 1 cm, 3° RMS). The goal is the inspection's: Task-1 (good cap) the cap on
 the peg, Task-2 (defective) the cap in the container (`skillseq.sim.tasks.task_goal`). The selected
-sequence is compared with the rule `skillseq.sim.tasks.sequence_for` (for Task-1 the rule's sequence after
-the peg preparation pick·insert, which no goal can select: docs/selection.md).
+sequence, as the main job completes it (`skillseq.experiment.select_task_sequence`: Task-1 begins with the
+peg preparation pick·insert, which no goal can select, unless the selection begins with it itself), is
+compared with the rule `skillseq.sim.tasks.sequence_for` (docs/selection.md).
 
 Times are CPU seconds of the selecting process (one BLAS thread), so that other load on the machine does
 not count; the first selection composes the prefixes (cold cache), the rest reuse them.
@@ -29,6 +30,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import skillseq as ss  # noqa: E402
+from skillseq.experiment import select_task_sequence  # noqa: E402
 from skillseq.sim import skills as sim_skills  # noqa: E402
 from skillseq.sim.cell import Cell  # noqa: E402
 from skillseq.sim.demonstrator import random_start_pose  # noqa: E402
@@ -37,13 +39,11 @@ from skillseq.sim.scene import CapState, sample_initial_state  # noqa: E402
 from skillseq.sim.tasks import sequence_for, task_goal  # noqa: E402
 
 SKILL_NAMES = ("grasp", "re_orient", "translate", "attach", "drop", "pick", "insert")
-PEG_PREPARATION = ("pick", "insert")
 
 
 def rule_names(cap_state: CapState, defective: bool) -> tuple[str, ...]:
-    """The rule's skill names for the cap (Task-1 without its peg preparation)."""
-    names = tuple(skill for skill, _ in sim_skills.TASK_SEQUENCES[sequence_for(cap_state, defective)])
-    return names[len(PEG_PREPARATION):] if names[:2] == PEG_PREPARATION else names
+    """The rule's skill names (Task-1 with its peg preparation)."""
+    return tuple(skill for skill, _ in sim_skills.TASK_SEQUENCES[sequence_for(cap_state, defective)])
 
 
 def observed_state(seed: int, cell: Cell) -> tuple[ss.State, CapState, bool]:
@@ -75,9 +75,10 @@ def main() -> None:
         start = time.process_time()
         selection = library.select(state, goal, max_length=4)
         seconds.append(time.process_time() - start)
+        _, chosen = select_task_sequence(library, state, defective)      # the main job's task logic
         counts.update({key: getattr(selection.counts, key) for key in selection.counts.__dataclass_fields__})
         expected = rule_names(cap_state, defective)
-        best = selection[0].names if len(selection) else None
+        best = chosen or None
         gap = selection[0].log_likelihood - selection[1].log_likelihood if len(selection) > 1 else None
         rows.append({"seed": seed, "cap_state": cap_state.value, "defective": defective, "rule": list(expected),
                      "selected": list(best) if best else None, "agree": best == expected,

@@ -429,7 +429,9 @@ def select_task_sequence(library: SkillLibrary, state: State, defective: bool) -
     selection = library.select(state, task_goal("task2" if defective else "task1"))
     if not len(selection):
         return None, ()
-    names = (() if defective else PEG_PREPARATION) + selection[0].names
+    names = selection[0].names
+    if not defective and names[:len(PEG_PREPARATION)] != PEG_PREPARATION:
+        names = PEG_PREPARATION + names           # the selection may begin with it itself (docs/selection.md)
     key = next((key for key, parts in SEQUENCES.items()
                 if tuple(name for part in parts for name in part.split("·")) == names), None)
     return key, names

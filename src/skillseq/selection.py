@@ -26,9 +26,10 @@ have (paper §V-B):
   tightly): every branch stays live, and the held starts of the skills after it prune the branches that do
   not fit the objects (a flat grasp of a standing cap leaves the hand where drop was never demonstrated to
   start). The plan's first emission then compares ξ_1 with the admitted components.
-* **eq. (4) feasibility** — a pair (k_f, k_i) must also survive the junction: its weight under the paper's
-  softmax of eq. (4) over a's initial components at least ρ (:attr:`SelectionOptions.junction_ratio`). This
-  only removes pairs, never a whole skill: eq. (4)'s costs have no absolute scale (docs/selection.md). Final
+* **eq. (4) feasibility** — a pair (k_f, k_i) into a held start must also survive the junction: its weight
+  under the paper's softmax of eq. (4) over a's initial components at least ρ
+  (:attr:`SelectionOptions.junction_ratio`; empty-hand starts are exempt for the reason above). This only
+  removes pairs, never a whole skill: eq. (4)'s costs have no absolute scale (docs/selection.md). Final
   components of a only count when reachable in a's transition graph from an entered k_i.
 * **goal** — a prefix reaches the goal in a live final component whose predicted object poses are likely at
   the goal's (``N(x*_o | μ̂_o, Σ̂_o + Σ_tol)``, χ² test at ``α`` in 3 or 6 dimensions, :mod:`skillseq.goal`)
@@ -378,10 +379,14 @@ class SkillLibrary:
             live_finals = [int(k) for k in finals if reach[admitted[-1], k].any()]
         else:
             junction = task.junctions[-1]
-            # eq. (4) as the paper's softmax over the next skill's initial components, pruned below ρ
+            # eq. (4) as the paper's softmax over the next skill's initial components, pruned below ρ — for held
+            # starts only: an empty-hand start's Γ_1 records where the teacher put the robot, so its costs
+            # are no evidence against a branch (the side grasp after translate lost 14+ nats to the top one)
             scores = -junction.costs
             log_weights = scores - np.logaddexp.reduce(scores, axis=1, keepdims=True)
-            feasible = log_weights >= np.log(self.options.junction_ratio)
+            table = self._preconditions[name]
+            free = np.isin(junction.initial, table.components[table.free])
+            feasible = (log_weights >= np.log(self.options.junction_ratio)) | free[None, :]
             start = task.model.n_components - len(junction.final) * k_skill
             for row, f in enumerate(junction.final):
                 entered = np.zeros(0, dtype=np.int64)
