@@ -5,12 +5,12 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev,sim,plot]"
+	$(PY) -m pip install --quiet -e ".[dev,sim,plot,docs]"
 	touch $(STAMP)
 
 # The library's matrices are small (7x7 to 15x22); on 2 shared cores a multi-threaded BLAS spends more
@@ -26,6 +26,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	for b in bench/learning.py bench/planning.py bench/sequencing.py bench/sim.py; do $(BLAS1) $(PY) $$b || exit 1; done
+
+# The API reference (HTML, from the docstrings, pdoc) in build/api; fails on any warning.
+docs: $(STAMP)
+	$(BLAS1) $(PY) docs/build_api.py --out build/api
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info
