@@ -55,8 +55,8 @@ class KinematicEnvironment:
         return State(self.robot, self.objects)
 
     def track(self, reference: Reference, until: int | None = None) -> TrackResult:
-        """Follow the reference states exactly (the first ``until`` of them, default all); held objects move
-        rigidly with the tool."""
+        """Follow the reference states exactly (the first ``until`` of them reported, the robot then at state
+        ``until``; default all); held objects move rigidly with the tool."""
         count = len(reference.states) if until is None else until
         if not 1 <= count <= len(reference.states):
             raise ValueError(f"until: expected 1..{len(reference.states)}, got {until!r}")
@@ -67,6 +67,8 @@ class KinematicEnvironment:
             self.n_samples += 1
             if self.n_samples in self.pushes:
                 self.pushes[self.n_samples](self)
+        if until is not None and until < len(reference.states):
+            self._step(reference.states[until])     # on to sample n, where the next reference starts
         self.n_tracked += 1
         if self.n_tracked in self.disturbances:
             self.disturbances[self.n_tracked](self)

@@ -21,9 +21,9 @@ Closed loop (not in the paper, whose framework re-observes between skills only; 
 while a skill runs, the environment tracks the reference only up to the next re-observation
 (``env.track(reference, until=n)``); then the world is observed, the frames of objects that moved follow
 their observation, and the rest of the task is planned again from inside the current component
-(:meth:`Task.replan`), the current skill's remainder re-evaluated in its own model and tracked by an LQT that
-starts at the reference's current sample and velocity, warm-started with the old remainder, so the new
-reference continues the old one without a jump (docs/realtime.md).
+(:meth:`Task.replan`, with the observed robot state as ξ_1), the current skill's remainder re-evaluated in its
+own model and tracked by an LQT that starts at the reference's current sample and velocity, warm-started with
+the old remainder, so the new reference continues the old one without a jump (docs/realtime.md).
 
 This module only uses the library's lower layers; simulators (``skillseq.sim``) and real robots
 implement :class:`Environment`.
@@ -107,15 +107,16 @@ class ReplanOptions:
     Attributes:
         hz: re-observations per second while a skill runs (> 0); every ``max(1, round(1 / (hz·dt)))``
             samples.
-        threshold: metres; an object's frame follows its observation only when the observation is farther
-            than this from the frame in use (perception noise below it does not move the plan).
+        threshold: metres; an object moved when its observation is farther than this from the mean of its
+            observations since it last moved (its frame then follows the observation); closer observations
+            are averaged into the frame (perception noise does not move the plan).
         near: metres; once the measured tool position has come this close to an object's frame during a
             skill, the object may be in the hand and its frame stays put until the skill ends; so does the
             frame of an object that moved with the tool since the previous observation (carried).
     """
 
     hz: float
-    threshold: float = 0.02
+    threshold: float = 0.025
     near: float = 0.05
 
     def __post_init__(self) -> None:
@@ -137,7 +138,7 @@ class ReplanCycle:
         latency: seconds from the observation to the new reference (planning, Gaussians, LQT).
         moved: objects whose frames followed their observation in this cycle.
         horizon: the steps planned (rest of the current skill and the later ones).
-        jump: metres between the old and the new reference at ``sample`` (0 by construction).
+        jump: metres between the old reference at ``sample`` and the new one's start (0 by construction).
     """
 
     sample: int
@@ -343,8 +344,10 @@ def replan_cycle(suffix: Task, frames: State, robot: np.ndarray, goal: np.ndarra
        frames of ``frames`` and the observed robot state ``robot`` as ξ_1.
     2. The skill's own Gaussians of the rest of its segment at those frames (Alg. 2 line 5; cached, only
        components with a factor in a frame that moved are recomputed).
-    3. The LQT from ``reference``'s sample ``sample`` (state and velocity: the new reference continues the old
-       one), warm-started with the old reference's remainder (resampled to the new length).
+    3. The LQT from ``reference``'s sample ``sample`` with its velocity, warm-started with the old
+       reference's remainder (resampled to the new length): the new reference continues the old one without a
+       jump in position or velocity. (Starting from the measured robot state instead would drop the
+       controller's tracking lag at every cycle, and the lags add up: the robot falls behind the plan.)
 
     Returns:
         the plan, the means ``(n, 8)`` and covariances ``(n, 7, 7)`` tracked, and the LQT solution.
@@ -376,6 +379,7 @@ class _ClosedLoop:
         self.frames = dict(state.objects)           # object frames in use
         self.frozen: set[str] = set()
         self.last = state                           # the previous observation
+        self.sums: dict[str, tuple[np.ndarray, int]] = {}   # positions observed since a frame last moved
 
     def run(self, reference: Reference, segment: SkillSegment, means: np.ndarray, covariances: np.ndarray,
             later: int) -> tuple[Reference, TrackResult, np.ndarray, np.ndarray, tuple[ReplanCycle, ...], Plan | None]:
@@ -432,22 +436,33 @@ class _ClosedLoop:
                 self.frozen.add(name)
 
     def _follow(self, observed: State) -> tuple[str, ...]:
-        """Move the frames of objects observed farther than the threshold from them, unless they moved with
-        the tool since the last observation (carried: frozen for the rest of the skill); returns their names."""
+        """Update the object frames from an observation; returns the names of those that moved.
+
+        An object moved when its observed position is farther than the threshold from the mean of its
+        observations since it last moved: its frame jumps to the observation. Otherwise the frame's position
+        becomes that mean (perception noise averages out instead of moving the plan). An object that moved
+        mostly with the tool since the previous observation is carried: its frame is frozen for the skill.
+        """
         moved = []
         for name, pose in observed.objects.items():
             if name not in self.frames or name in self.frozen:
                 continue
             pose = np.array(pose, dtype=float)
-            if np.linalg.norm(pose[:3] - self.frames[name][:3]) <= self.options.threshold:
+            total, count = self.sums.get(name, (self.frames[name][:3].copy(), 1))
+            if np.linalg.norm(pose[:3] - total / count) <= self.options.threshold:
+                total, count = total + pose[:3], count + 1
+                self.frames[name] = np.r_[total / count, self.frames[name][3:]]
+                self.sums[name] = (total, count)
                 continue
             last = self.last.objects.get(name, pose)
-            carried = np.linalg.norm(frame_ops.to_local(observed.robot[:7], pose)[:3]
-                                     - frame_ops.to_local(self.last.robot[:7], last)[:3]) <= self.options.threshold
-            if carried:
+            step = np.linalg.norm(pose[:3] - last[:3])
+            relative = np.linalg.norm(frame_ops.to_local(observed.robot[:7], pose)[:3]
+                                      - frame_ops.to_local(self.last.robot[:7], last)[:3])
+            if step > self.options.threshold and relative < 0.5 * step:
                 self.frozen.add(name)
             else:
                 self.frames[name] = pose
+                self.sums[name] = (pose[:3].copy(), 1)
                 moved.append(name)
         self.last = observed
         return tuple(moved)
