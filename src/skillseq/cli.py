@@ -24,7 +24,8 @@ and exits with status 1. An internal failure (a bug) prints one line ``skillseq:
 exits with status 1; ``SKILLSEQ_DEBUG=1`` shows its traceback. An interrupt (Ctrl-C) exits with status 130.
 
 Why one file of more than 400 lines: it is one argparse tree and one handler per command, each a few lines
-over the library; reading the commands' options side by side is the point of it.
+over the library, and the commands' options read side by side. When the commands settle, the handlers split
+by what they drive (library files, the simulated cell, a robot) into a ``cli/`` package.
 """
 
 from __future__ import annotations
