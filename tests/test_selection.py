@@ -17,6 +17,8 @@ from functools import cache
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import skillseq as ss
 from skillseq.cli import main
@@ -180,3 +182,19 @@ def test_cli_select_prints_the_ranked_candidates(tmp_path, capsys) -> None:
     bad_goal = _write(tmp_path / "bad.json", {"objects": {"cap": {"pose": [1, 2]}}})
     assert main(["select", str(grasp), "--state", state_file, "--goal", bad_goal]) == 2
     assert "objects['cap']" in capsys.readouterr().err
+
+
+unit = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1)
+
+
+@settings(max_examples=50, deadline=None)
+@given(position=st.lists(st.floats(-2, 2), min_size=3, max_size=3), quaternion=unit,
+       sigma_p=st.floats(1e-4, 1.0), sigma_q=st.one_of(st.none(), st.floats(1e-3, 3.0)))
+def test_object_goals_round_trip_and_their_tolerance_is_the_stated_covariance(position, quaternion, sigma_p,
+                                                                              sigma_q) -> None:
+    pose = np.r_[position, np.asarray(quaternion) / np.linalg.norm(quaternion)]
+    goal = ss.Goal(objects={"cap": ss.ObjectGoal(pose, sigma_p, sigma_q)})
+    again = ss.Goal.from_record(json.loads(json.dumps(goal.to_record())))
+    np.testing.assert_allclose(again.objects["cap"].pose, pose, atol=1e-12)
+    expected = np.diag([sigma_p ** 2] * 3 + ([] if sigma_q is None else [sigma_q ** 2] * 3))
+    np.testing.assert_allclose(again.objects["cap"].tolerance_covariance, expected)
