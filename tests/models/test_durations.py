@@ -84,3 +84,32 @@ def test_invalid_inputs_are_rejected_naming_the_argument(duration_mean, duration
 
 def test_numpy_integer_horizon_is_accepted():
     assert duration_log_pmf(np.array([3.0]), np.array([1.0]), np.int64(4)).shape == (1, 4)
+
+
+def _dwell_demonstration(rng, durations, dt=0.1):
+    """The robot rests at three well separated poses for the given numbers of steps (a little noise),
+    so that every component sequence decodes to exactly these segments."""
+    import skillseq as ss
+    from skillseq.geometry import manifold
+    rests = [np.array([0.0, 0, 0, 1, 0, 0, 0, 0.04]), np.array([0.3, 0, 0, 0, 1, 0, 0, 0.0]),
+             np.array([0.3, 0.3, 0.2, 0, 0, 1, 0, 0.08])]
+    robot = np.concatenate([manifold.exp(np.tile(rest, (n, 1)), 1e-4 * rng.normal(size=(n, 7)))
+                            for rest, n in zip(rests, durations)])
+    return ss.Demonstration(robot=robot, objects={"box": np.tile([0.1, 0.2, 0.0, 1, 0, 0, 0], (len(robot), 1))}, dt=dt)
+
+
+@pytest.mark.parametrize("sigma_min", [2.0, 5.0])
+def test_duration_std_is_the_root_of_variance_plus_sigma_min_squared(sigma_min):
+    """Known answer: segments of (20, 24, 28), (10, 10, 10) and (30, 36, 30) steps give
+    σ_D = √(var + σ_min²) with the ML variance, e.g. √(32/3 + 4) = 3.830 for the first component where
+    std + σ_min would be 5.266 and max(std, σ_min) 3.266."""
+    import skillseq as ss
+    from skillseq.models.learning import LearningOptions
+    rng = np.random.default_rng(0)
+    segments = np.array([[20, 10, 30], [24, 10, 36], [28, 10, 30]])
+    demos = [_dwell_demonstration(rng, row) for row in segments]
+    skill = ss.Skill.learn("dwell", demos, ["box"], 3, seed=0, options=LearningOptions(min_duration_std=sigma_min))
+    order = np.argsort(skill.model.factor_means[:, 0, 0] + skill.model.factor_means[:, 0, 1])   # rest 0, 1, 2
+    np.testing.assert_allclose(skill.model.duration_mean[order], segments.mean(axis=0), rtol=0, atol=1e-12)
+    expected = np.sqrt(segments.var(axis=0) + sigma_min**2)
+    np.testing.assert_allclose(skill.model.duration_std[order], expected, rtol=0, atol=1e-12)

@@ -1,5 +1,7 @@
 """Cascade of TP-HSMMs (Alg. 1, docs/theory.md §11), eq. (4) and eq. (5): checks 10–12 of docs/theory.md §16."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -83,6 +85,32 @@ def test_check_10_sizes_and_stochastic_rows_of_two_chains(rng):
     assert model.provenance[:3] == first.provenance
     assert model.provenance[3:] == (Provenance(1, "b", 0, (2,)), Provenance(1, "b", 1, (2,)))
     assert sorted(result.conditions.final) == [4] and sorted(result.conditions.precondition) == [0]
+
+
+def test_transitions_into_the_next_skill_carry_the_exit_probability(rng):
+    """Â[f, K₁ + c·K₂ + k_i] = ε_f · ã(f, k_i) with ε_f ≠ 1: Θ₁'s two final components end the skill with
+    probability 0.3 and 0.8 and otherwise go back to a chain start, which Θ̂ keeps; ã is eq. (4)'s softmax
+    of −c (τ = 1) over Θ₂'s two initial components, computed here from the junction costs."""
+    first, gamma1 = skill("a", 2, 2, ("cap",), rng)
+    exits = {1: 0.3, 3: 0.8}
+    trans, exit_ = first.trans.copy(), first.exit.copy()
+    for f, epsilon in exits.items():
+        exit_[f] = epsilon
+        trans[f, 2 if f == 1 else 0] = 1 - epsilon
+    first = dataclasses.replace(first, trans=trans, exit=exit_)
+    second, gamma2 = skill("b", 2, 3, ("cap", "g"), rng)
+    result = cascade(first, gamma1, second, gamma2, 1, "b")
+    model = result.model
+    costs = junction_costs(gamma1.final, first.final_components, gamma2.precondition, second.initial_components)
+    shifted = np.exp(-(costs - costs.min(axis=1, keepdims=True)))
+    softmax = shifted / shifted.sum(axis=1, keepdims=True)
+    k1, k2 = first.n_components, second.n_components
+    for c, f in enumerate(first.final_components):
+        columns = k1 + c * k2 + second.initial_components
+        np.testing.assert_allclose(model.trans[f, columns], exits[int(f)] * softmax[c], rtol=1e-12, atol=1e-300)
+        np.testing.assert_array_equal(model.trans[f, :k1], trans[f])
+    np.testing.assert_allclose(model.trans.sum(axis=1) + model.exit, 1.0, atol=1e-12)
+    assert np.all(model.exit[:k1] == 0)
 
 
 @pytest.mark.parametrize("second_shape, expected_k, expected_final", [((1, 6, ("cap", "g")), 52, 4),

@@ -93,22 +93,58 @@ def path_sequence(rng: np.random.Generator, n_components: int, n_steps: int):
 # check 13 (a): Riccati == batch in the Euclidean case; the recursion itself in a curved tangent space
 
 
+def _euclidean_lqt(means, covariances, start, velocity, dt, r, q_v, b1):
+    """The LQT of the paper written out for a Euclidean problem (identity orientations), by dense least
+    squares over all controls: z = [x; v] ∈ R¹⁴, z_{t+1} = A z_t + B u_t with A = [[I, Δt I], [0, I]],
+    B = [b1 I; Δt I]; J = Σ_{t=1..T} (x_t − μ_t)ᵀ Σ_t⁻¹ (x_t − μ_t) + r Σ_{t<T} ‖u_t‖² + q_v ‖v_T‖², where
+    x − μ is the 7-vector of position, zero S³ and gripper differences. Returns controls, z and J."""
+    n_steps = len(means)
+    eye = np.eye(7)
+    a = np.block([[eye, dt * eye], [np.zeros((7, 7)), eye]])
+    b = np.vstack([b1 * eye, dt * eye])
+    z1 = np.concatenate([np.zeros(7), velocity])
+    targets = np.concatenate([np.r_[m[:3] - start[:3], 0, 0, 0, m[7] - start[7]] for m in means]).reshape(n_steps, 7)
+    # z_t = A^{t−1} z_1 + Σ_{s<t} A^{t−1−s} B u_s: stack the maps from u (7(T−1)) to every z_t
+    powers = [np.eye(14)]
+    for _ in range(n_steps):
+        powers.append(a @ powers[-1])
+    free = np.array([powers[t] @ z1 for t in range(n_steps)])
+    lifted = np.zeros((n_steps, 14, 7 * (n_steps - 1)))
+    for t in range(n_steps):
+        for s_ in range(t):
+            lifted[t, :, 7 * s_:7 * s_ + 7] = powers[t - 1 - s_] @ b
+    precisions = np.linalg.inv(covariances)
+    weights = np.zeros((n_steps, 14, 14))
+    weights[:, :7, :7] = precisions
+    weights[-1, 7:, 7:] = q_v * eye
+    goal = np.concatenate([targets, np.zeros((n_steps, 7))], axis=1)
+    hessian = np.einsum("tim,tij,tjn->mn", lifted, weights, lifted) + r * np.eye(7 * (n_steps - 1))
+    gradient = np.einsum("tim,tij,tj->m", lifted, weights, goal - free)
+    u = np.linalg.solve(hessian, gradient)
+    z = free + lifted @ u
+    residual = z - goal
+    cost = np.einsum("ti,tij,tj->", residual, weights, residual) + r * u @ u
+    return u.reshape(n_steps - 1, 7), z, cost
+
+
 @pytest.mark.parametrize("b_mode", ["paper", "exact"])
-def test_euclidean_riccati_one_pass_equals_batch(rng, b_mode):
+def test_euclidean_riccati_one_pass_equals_the_least_squares_lqt(rng, b_mode):
     means, covariances, start = euclidean_problem(rng, 30)
     velocity = np.concatenate([rng.normal(scale=0.1, size=3), np.zeros(3), [0.01]])
     options = lqt.TrackingOptions(control_weight=0.5, terminal_velocity_weight=10.0, b_mode=b_mode)
     riccati = lqt.track(means, covariances, start, velocity, options=dataclasses.replace(options, max_passes=1))
-    batch = lqt.track_batch(means, covariances, start, velocity, options=options)
-    np.testing.assert_allclose(riccati.controls, batch.controls, rtol=0, atol=1e-8)
-    np.testing.assert_allclose(riccati.states, batch.states, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(riccati.velocities, batch.tangent_states[:, 7:], rtol=0, atol=1e-10)
-    assert riccati.cost == pytest.approx(batch.cost, rel=1e-10)
+    b1 = 0.0 if b_mode == "paper" else 0.5 * DT**2
+    controls, z, cost = _euclidean_lqt(means, covariances, start, velocity, DT, 0.5, 10.0, b1)
+    np.testing.assert_allclose(riccati.controls, controls, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(riccati.states[:, :3], start[:3] + z[:, :3], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(riccati.states[:, 7], start[7] + z[:, 6], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(riccati.velocities, z[:, 7:], rtol=0, atol=1e-10)
+    assert riccati.cost == pytest.approx(cost, rel=1e-10)
     np.testing.assert_array_equal(riccati.states[:, 3:7], np.tile([1.0, 0, 0, 0], (30, 1)))
     # The problem is linear, so iterating cannot change the solution.
     iterated = lqt.track(means, covariances, start, velocity, options=options)
     assert iterated.converged
-    np.testing.assert_allclose(iterated.controls, batch.controls, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(iterated.controls, controls, rtol=0, atol=1e-8)
 
 
 def _linear_model(problem, nominal):
@@ -125,10 +161,24 @@ def _linear_model(problem, nominal):
     return models
 
 
-def _dense_lq(problem, nominal, z1):
+def _tracking_weights(problem, covariances, nominal):
+    """Q_t and ρ_t of one pass (docs/theory.md §12) from the formulas: the Gaussian (μ̂_t, Σ̂_t) seen from
+    T_{x̄_t}, target ρ_t = [Log_{x̄_t}(μ̂_t); 0], weight blockdiag(Γ_{μ̂_t→x̄_t} Σ̂_t⁻¹ Γᵀ, Q_v at t = T)."""
+    n_steps = len(nominal)
+    weights = np.zeros((n_steps, 14, 14))
+    targets = np.zeros((n_steps, 14))
+    for t in range(n_steps):
+        gamma = manifold.transport(problem.means[t], nominal[t])
+        weights[t, :7, :7] = gamma @ np.linalg.inv(covariances[t]) @ gamma.T
+        targets[t, :7] = manifold.log(nominal[t], problem.means[t])
+    weights[-1, 7:, 7:] = problem.terminal_velocity_weight * np.eye(7)
+    return weights, targets
+
+
+def _dense_lq(problem, covariances, nominal, z1):
     """Open-loop optimum of the time-varying LQ problem of one pass, by least squares over all controls."""
     models = _linear_model(problem, nominal)
-    weights, targets = problem_module.tracking_terms(problem, nominal)
+    weights, targets = _tracking_weights(problem, covariances, nominal)
     n_controls = len(models)
 
     def simulate(u):
@@ -157,7 +207,7 @@ def test_riccati_recursion_matches_dense_solution_with_transports(rng, b_mode):
     nominal = manifold.exp(start, np.linspace(0, 1, n_steps)[:, None] * manifold.log(start, means[-1]))
     nominal[1:, :3] += 0.01 * rng.normal(size=(n_steps - 1, 3))
     z1 = np.concatenate([manifold.log(nominal[0], start), np.zeros(7)])
-    expected_u, expected_z = _dense_lq(problem, nominal, z1)
+    expected_u, expected_z = _dense_lq(problem, covariances, nominal, z1)
     gains = riccati.backward(*riccati.local_problem(problem, nominal), problem.control_weight)
     z, controls = z1, []
     for (at, bt, dt), gain in zip(_linear_model(problem, nominal), gains):
@@ -168,21 +218,21 @@ def test_riccati_recursion_matches_dense_solution_with_transports(rng, b_mode):
     np.testing.assert_allclose(z, expected_z[-1], rtol=0, atol=1e-10)
 
 
-def test_first_pass_in_start_tangent_space_matches_batch_predictions(rng):
-    """Pass 1 is plain LQT in T_{x_1}: its recursion predicts the batch optimum (curved problem)."""
+def test_first_pass_in_start_tangent_space_matches_the_dense_lq(rng):
+    """Pass 1 is plain LQT in T_{x_1}: its recursion predicts the least-squares optimum (curved problem)."""
     means, covariances, start = three_targets(rng, 25)
     problem = problem_module.tracking_problem(means, covariances, start, None, DT, lqt.TrackingOptions(1.0, 0.0, "paper"))
     nominal = np.tile(start, (25, 1))
     gains = riccati.backward(*riccati.local_problem(problem, nominal), 1.0)
-    batch = lqt.track_batch(means, covariances, start)
+    expected_u, expected_z = _dense_lq(problem, covariances, nominal, np.zeros(14))
     a = np.block([[np.eye(7), DT * np.eye(7)], [np.zeros((7, 7)), np.eye(7)]])
     b = np.vstack([np.zeros((7, 7)), DT * np.eye(7)])
     z = np.zeros(14)
     for t, gain in enumerate(gains):
         u = -gain @ np.append(z, 1.0)
-        np.testing.assert_allclose(u, batch.controls[t], rtol=0, atol=1e-8 * np.abs(batch.controls).max())
+        np.testing.assert_allclose(u, expected_u[t], rtol=0, atol=1e-8 * np.abs(expected_u).max())
         z = a @ z + b @ u
-    np.testing.assert_allclose(z, batch.tangent_states[-1], atol=1e-10)
+    np.testing.assert_allclose(z, expected_z[-1], atol=1e-10)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -213,7 +263,7 @@ def test_iteration_converges_on_three_targets_with_large_rotations(rng, control_
     assert result.n_passes > 2  # the rotation really is curved: the T_{x_1} pass is not enough
     history = result.cost_history
     running_min = np.minimum.accumulate(history)
-    assert np.all(history <= running_min * (1 + lqt.COST_RTOL))
+    assert np.all(np.diff(history) <= 0)
     # Beyond the first passes J changes only at the linearization-mismatch level; with stiff tracking
     # (small r) it is non-increasing up to round-off.
     if control_weight < 1e-2:
@@ -240,6 +290,20 @@ def test_target_almost_half_a_turn_away_is_reached_without_spinning(angle):
     assert np.abs(result.velocities[:, 3:6]).max() < 12.0  # S³-rad/s; the spinning solution exceeds 14
     remaining = manifold.orientation_angle(target, result.states)
     assert remaining[30:].max() < 0.1  # arrives within 0.6 s and stays (a small overshoot only)
+
+
+def test_cost_never_increases_over_the_accepted_passes():
+    """J after each accepted pass is at most the lowest J before it, up to J's rounding (bounded by 1e-12
+    relative: evaluations in other orders and in extended precision differ by < 1e-14). With a slack
+    of 1e-5, 15 of these 40 problems accept a pass that raises J."""
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        if seed % 2:
+            means, covariances, start = path_sequence(rng, 12, 200)
+        else:
+            means, covariances, start = three_targets(rng, 150, angles=(1.2, 2.0, 0.8))
+        history = lqt.track(means, covariances, start).cost_history
+        assert np.all(history[1:] <= np.minimum.accumulate(history)[:-1] * (1 + 1e-12)), (seed, history)
 
 
 def test_damped_step_interpolates_between_previous_rollout_and_new_solution(rng):

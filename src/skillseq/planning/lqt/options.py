@@ -42,9 +42,10 @@ DEFAULT_TOL = 1e-4
 """Convergence threshold on the nominal change ``max_t ‖Log_{x̄_t}(x_t)‖`` between passes (metres and
 S³-rad mixed); why not smaller: docs/decisions.md."""
 
-COST_RTOL = 1e-5
-"""A pass is rejected when it raises J above ``(1 + COST_RTOL)`` times the lowest J seen so far: the
-transported linearization's fixed point lies slightly above J's minimum (docs/theory.md)."""
+COST_RTOL = 1e-12
+"""A pass is rejected when it raises J above ``(1 + COST_RTOL)`` times the lowest J seen so far: J never
+increases beyond its floating-point rounding, which this bounds (evaluations of J in other summation
+orders and in extended precision differ by < 1e-14 relative; docs/decisions.md)."""
 
 STEP_SIZES = (1.0, 0.5, 0.25, 0.125, 0.0625)
 """Backtracking of a pass whose full step raises J: its feed-forward is scaled by these factors in turn

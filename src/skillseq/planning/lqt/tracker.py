@@ -61,7 +61,7 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
     Pass ``i`` linearizes the manifold dynamics about the nominal ``x̄`` (pass 1: ``x̄_t = x_1``, the
     ordinary LQT in ``T_{x_1}``; :mod:`.riccati`), solves the backward Riccati recursion for the law
     ``u = −K_t z + k_t``, and applies it on the manifold in closed loop (:mod:`.rollout`); the rollout becomes
-    the next nominal. A pass is accepted only if it does not raise J beyond the margin :data:`COST_RTOL`;
+    the next nominal. A pass is accepted only if it does not raise J (beyond rounding, :data:`COST_RTOL`);
     when the full step would, its feed-forward is backtracked (:data:`STEP_SIZES`) before giving up.
     Iteration stops when a full step moves the nominal less than ``tol`` (``max_t ‖Log_{x̄_t}(x_t)‖``),
     when no step lowers J (the previous pass is kept), or after ``max_passes`` passes.
