@@ -70,15 +70,19 @@ def rodrigues(r0, r1, r2, rotation):
     theta = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
     a = 1.0 if theta == 0.0 else math.sin(theta) / theta
     half = 1.0 if theta == 0.0 else math.sin(0.5 * theta) / (0.5 * theta)
-    b = 0.5 * half * half
-    # I + a [r]x + b [r]x², with [r]x² = r rᵀ − θ² I
-    t2 = r0 * r0 + r1 * r1 + r2 * r2
-    rotation[0, 0] = 1.0 + b * (r0 * r0 - t2)
-    rotation[1, 1] = 1.0 + b * (r1 * r1 - t2)
-    rotation[2, 2] = 1.0 + b * (r2 * r2 - t2)
-    rotation[0, 1] = -a * r2 + b * r0 * r1
-    rotation[1, 0] = a * r2 + b * r0 * r1
-    rotation[0, 2] = a * r1 + b * r0 * r2
-    rotation[2, 0] = -a * r1 + b * r0 * r2
-    rotation[1, 2] = -a * r0 + b * r1 * r2
-    rotation[2, 1] = a * r0 + b * r1 * r2
+    skew_combination(r0, r1, r2, a, 0.5 * half * half, rotation)
+
+
+@njit(cache=True)
+def skew_combination(v0, v1, v2, a, b, out):
+    """``out (3, 3) = I + a [v]× + b [v]×²`` with ``[v]×² = v vᵀ − ‖v‖² I``."""
+    t2 = v0 * v0 + v1 * v1 + v2 * v2
+    out[0, 0] = 1.0 + b * (v0 * v0 - t2)
+    out[1, 1] = 1.0 + b * (v1 * v1 - t2)
+    out[2, 2] = 1.0 + b * (v2 * v2 - t2)
+    out[0, 1] = -a * v2 + b * v0 * v1
+    out[1, 0] = a * v2 + b * v0 * v1
+    out[0, 2] = a * v1 + b * v0 * v2
+    out[2, 0] = -a * v1 + b * v0 * v2
+    out[1, 2] = -a * v0 + b * v1 * v2
+    out[2, 1] = a * v0 + b * v1 * v2

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from skillseq.geometry.manifold_kernel import exp_into, log_into, relative_log
+from skillseq.geometry.manifold_kernel import exp_into, log_into, relative_log, skew_combination
 
 
 @njit(cache=True)
@@ -48,7 +48,7 @@ def _log_jacobian(u0, u1, u2, out):
         c = 1.0 / 3.0 + a2 / 45.0 + 2.0 * a2 * a2 / 945.0
     else:
         c = (1.0 - alpha / math.tan(alpha)) / a2
-    _skew_combination(u0, u1, u2, 1.0, c, out)
+    skew_combination(u0, u1, u2, 1.0, c, out)
 
 
 @njit(cache=True)
@@ -61,22 +61,7 @@ def _exp_jacobian(w0, w1, w2, out):
     else:
         second = (2.0 * beta - math.sin(2.0 * beta)) / (2.0 * beta * b2)
     sinc = 1.0 if beta == 0.0 else math.sin(beta) / beta
-    _skew_combination(w0, w1, w2, -sinc * sinc, second, out)
-
-
-@njit(cache=True)
-def _skew_combination(v0, v1, v2, a, b, out):
-    """``out = I + a [v]× + b [v]×²`` with ``[v]×² = v vᵀ − ‖v‖² I``."""
-    t2 = v0 * v0 + v1 * v1 + v2 * v2
-    out[0, 0] = 1.0 + b * (v0 * v0 - t2)
-    out[1, 1] = 1.0 + b * (v1 * v1 - t2)
-    out[2, 2] = 1.0 + b * (v2 * v2 - t2)
-    out[0, 1] = -a * v2 + b * v0 * v1
-    out[1, 0] = a * v2 + b * v0 * v1
-    out[0, 2] = a * v1 + b * v0 * v2
-    out[2, 0] = -a * v1 + b * v0 * v2
-    out[1, 2] = -a * v0 + b * v1 * v2
-    out[2, 1] = a * v0 + b * v1 * v2
+    skew_combination(w0, w1, w2, -sinc * sinc, second, out)
 
 
 @njit(cache=True)
