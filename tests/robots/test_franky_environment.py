@@ -264,3 +264,23 @@ def test_cli_record_without_the_extra(monkeypatch, tmp_path, capsys):
     monkeypatch.setitem(sys.modules, "franky", None)
     assert cli.main(["record", "--robot", "r", "--duration", "1", "-o", str(tmp_path / "x.demos")]) == 2
     assert "pip install 'skillseq[franka]'" in capsys.readouterr().err
+
+
+def test_move_to_sets_pose_and_opening_and_checks_first(fake):
+    env = FrankyEnvironment.connect("robot", controller=ControllerOptions(move_dynamics_factor=0.05))
+    target = np.array([0.45, 0.05, 0.40, 0.0, 1.0, 0.0, 0.0, 0.03])
+    reached = env.move_to(target)
+    np.testing.assert_allclose(reached[:3], target[:3], atol=1e-12)
+    assert reached[7] == pytest.approx(0.03) and env.gripper.commands[-1] == ("grasp", pytest.approx(0.03))
+    assert env.robot.motions[-1].relative_dynamics_factor == 0.05
+    n_motions = len(env.robot.motions)
+    with pytest.raises(InvalidInput, match=r"gripper opening 0\.0900 m outside"):
+        env.move_to(np.r_[target[:7], 0.09])
+    assert len(env.robot.motions) == n_motions
+
+
+def test_arm_without_gripper_reports_the_configured_opening(fake):
+    env = FrankyEnvironment.connect("robot", gripper=False)
+    assert env.gripper is None and env.observe().robot[7] == 0.0
+    result = env.track(straight_reference(env.robot_state(), [0.0, 0.0, 0.01], gripper=0.05))   # opening ignored
+    assert result.info["gripper"] == []
