@@ -1,37 +1,24 @@
 """franky-sim started by the tests themselves: a MuJoCo FR3 serving the libfranka protocol on loopback,
 and a scripted "person" who guides the arm by hand.
 
-The server runs in a background thread of the test process (franky-sim's ``SimulationServer.run_async``)
-so that the person can push the simulated arm: :class:`ScriptedHand` is a pre-step callback of the
-physics that applies a spring-damper wrench at the TCP towards a moving target pose, the way a hand on
-the flange would. The robot's TCP command port is bound to a loopback address only (127.0.0.1, or the
-next free 127.0.0.x when another test run holds it); :func:`running_server` always stops the server,
-also when the test fails.
+The server runs in a child process (franky-sim's ``SimulationServer.run_async`` there), together with
+:class:`ScriptedHand`, a pre-step callback of its physics that applies a spring-damper wrench at the TCP
+towards a moving target pose, the way a hand on the flange would; the test commands the hand through a
+pipe (:class:`Server`). The robot's TCP command ports are bound to a loopback address only (127.0.0.1, or
+the next free 127.0.0.x when another test run holds it); :func:`running_server` always stops the
+process, also when the test fails.
 """
 
 from __future__ import annotations
 
 import threading
 from contextlib import contextmanager
-from dataclasses import dataclass
 
 import numpy as np
 
 from skillseq.geometry import frames, manifold, quaternion
 
 LOOPBACK = ["127.0.0.1"] + [f"127.0.0.{i}" for i in range(2, 20)]
-
-
-@dataclass
-class Server:
-    sim: object
-    server: object
-    hostname: str
-    hand: "ScriptedHand"
-
-    def alive(self) -> bool:
-        thread = self.server.async_thread
-        return thread is not None and thread.is_alive()
 
 
 def smoothstep(u: float) -> float:
@@ -100,9 +87,8 @@ class ScriptedHand:
         data.xfrc_applied[self.body, 3:] = torque + np.cross(tcp[:3] - data.xipos[self.body], force)
 
 
-@contextmanager
-def running_server():
-    """Start franky-sim (MuJoCo, one FR3 with its hand, no viewer) on loopback; stop it on exit."""
+def _serve(connection) -> None:
+    """The server process: franky-sim with a scripted hand, commanded over ``connection`` until "stop"."""
     import franky
     import franky_sim
     import mujoco
@@ -127,8 +113,75 @@ def running_server():
             hand_pose = np.concatenate([sim.data.xpos[body], sim.data.xquat[body]])
             hand = ScriptedHand(sim, body, frames.to_local(hand_pose, tcp))
             sim.register_pre_step_callback(hand)
-            yield Server(sim=sim, server=server, hostname=hostname, hand=hand)
+            connection.send(("ready", hostname))
+            while True:
+                command, *arguments = connection.recv()
+                if command == "stop":
+                    break
+                alive = server.async_thread is not None and server.async_thread.is_alive()
+                if command == "guide":
+                    hand.guide(*arguments)
+                    connection.send(("ok", alive))
+                elif command == "release":
+                    hand.release()
+                    connection.send(("ok", alive))
+                elif command == "tcp_pose":
+                    connection.send(("ok", hand.tcp_pose()))
+                elif command == "alive":
+                    connection.send(("ok", alive))
         finally:
             server.cleanup()
     finally:
         sim.cleanup()
+        connection.close()
+
+
+class Server:
+    """Handle on the server process: its loopback hostname and the scripted hand (guide, release, tcp_pose)."""
+
+    def __init__(self, process, connection, hostname: str) -> None:
+        self.process, self.connection, self.hostname = process, connection, hostname
+
+    def _ask(self, *message):
+        self.connection.send(message)
+        status, value = self.connection.recv()
+        return value
+
+    def guide(self, start: np.ndarray, goal: np.ndarray, duration: float) -> None:
+        self._ask("guide", np.asarray(start, float), np.asarray(goal, float), float(duration))
+
+    def release(self) -> None:
+        self._ask("release")
+
+    def tcp_pose(self) -> np.ndarray:
+        return self._ask("tcp_pose")
+
+    def alive(self) -> bool:
+        return self.process.is_alive() and self._ask("alive")
+
+
+@contextmanager
+def running_server():
+    """Start franky-sim (MuJoCo, one FR3 with its hand, no viewer) on loopback in its own process — so that
+    nothing in the test process competes with its 1 kHz loop for the GIL — and stop it on exit."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    ours, theirs = context.Pipe()
+    process = context.Process(target=_serve, args=(theirs,), daemon=True)
+    process.start()
+    try:
+        if not ours.poll(120):
+            raise RuntimeError("franky-sim did not start within 120 s")
+        status, hostname = ours.recv()
+        yield Server(process, ours, hostname)
+    finally:
+        try:
+            ours.send(("stop",))
+        except (BrokenPipeError, OSError):
+            pass
+        process.join(30)
+        if process.is_alive():          # our own child, by its handle
+            process.terminate()
+            process.join(10)
+        ours.close()

@@ -63,15 +63,15 @@ def test_cli_record_writes_a_demos_file(server, tmp_path):
     pose = target_pose(0.5, 0.0, 0.0)
     objects = tmp_path / "objects.json"
     objects.write_text(json.dumps({"target": pose.tolist()}))
-    start = server.hand.tcp_pose()
+    start = server.tcp_pose()
     goal = start.copy()
     goal[:3] += [0.0, 0.05, -0.05]
-    server.hand.guide(start, goal, 0.8)
+    server.guide(start, goal, 0.8)
     try:
         status = cli.main(["record", "--robot", server.hostname, "--no-realtime", "--duration", "1.0",
                            "--objects", str(objects), "--label", "cli", "-o", str(tmp_path / "reach.demos")])
     finally:
-        server.hand.release()
+        server.release()
     assert status == 0
     demos = load_demonstrations(tmp_path / "reach.demos")
     assert len(demos) == 1 and demos[0].n_samples == 51 and demos[0].label == "cli"
@@ -97,11 +97,11 @@ def recordings(cell):
         env.move_to(home)
         targets.pose = target_pose(x, y, yaw)
         goal = frames.compose(targets.pose, GOAL_IN_TARGET)
-        server.hand.guide(home[:7], goal, GUIDE_SECONDS)
+        server.guide(home[:7], goal, GUIDE_SECONDS)
         try:
             demos.append(record_demonstration(env, RECORD_SECONDS, rate=50.0, label="reach"))
         finally:
-            server.hand.release()
+            server.release()
     env.move_to(home)
     return demos
 
