@@ -182,3 +182,14 @@ def test_compiled_product_equals_the_numpy_reference(seed, n_products, n_factors
     alone = mask.sum(axis=1) == 1
     np.testing.assert_array_equal(mean[alone], means[alone][mask[alone]])
     np.testing.assert_array_equal(cov[alone], covs[alone][mask[alone]])
+
+
+def test_compiled_spd_inverses_agree_with_numpy(rng):
+    from skillseq.stats.product_kernel import spd_inverses
+    covariances = np.stack([random_spd(rng, 7, float(rng.choice([1e-4, 0.1, 3.0]))) for _ in range(20)])
+    covariances[3] = -np.eye(7)                                   # not PD: reported, left to the numpy path
+    inverses, log_dets, ok = spd_inverses(covariances)
+    assert ok.tolist() == [i != 3 for i in range(20)]
+    np.testing.assert_allclose(inverses[ok], np.linalg.inv(covariances[ok]), rtol=1e-8,
+                               atol=1e-10 * np.abs(np.linalg.inv(covariances[ok])).max())
+    np.testing.assert_allclose(log_dets[ok], np.linalg.slogdet(covariances[ok])[1], rtol=1e-10, atol=1e-10)

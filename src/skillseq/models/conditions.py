@@ -109,7 +109,8 @@ class ConditionModels:
                 if GLOBAL_FRAME not in by_frame:
                     raise InvalidInput(f"{where}: {kind} of component {k} lacks the global frame 'g' "
                                        f"(docs/theory.md §10 needs it in every common frame set)")
-        if not entries:
+        # the entries of one object are checked once: a skill's Γ is checked again at every composition
+        if not entries or self.__dict__.get("_entries_checked", False):
             return
         for kind, table in tables:
             for k, by_frame in table.items():
@@ -119,6 +120,7 @@ class ConditionModels:
             for o, by_frame in entities.items():
                 for p, entry in by_frame.items():
                     _check_entry(entry, 8 if o == ROBOT_FRAME else 7, f"{where}: effect[{k}]['{o}']['{p}']")
+        object.__setattr__(self, "_entries_checked", True)
 
 
 def learn_conditions(starts: Sequence[State], ends: Sequence[State], first_components: Sequence[int],

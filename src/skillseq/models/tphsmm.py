@@ -165,8 +165,14 @@ class TPHSMM:
     @cached_property
     def _factor_precisions(self) -> np.ndarray:
         """Σ⁻¹ ``(K, F, 7, 7)`` of the factors in their frames (padding: identity)."""
+        from skillseq.stats.product_kernel import spd_inverses
+
         padded = np.where(self.factor_mask[..., None, None], self.factor_covariances, np.eye(7))
-        return gaussian.precision(padded)
+        flat = np.ascontiguousarray(padded.reshape(-1, 7, 7))
+        precisions, _, ok = spd_inverses(flat)
+        if not ok.all():        # the regularized retry of gaussian.cholesky for the rest
+            precisions[~ok] = gaussian.precision(flat[~ok])
+        return precisions.reshape(padded.shape)
 
     def duration_log_pmf(self, horizon: int) -> np.ndarray:
         """``log p_k(d)`` for d = 1..D_max (docs/theory.md §6.6), shape ``(K, D_max)``."""

@@ -364,3 +364,52 @@ def modes(factor_means, factor_precisions, mask, search, orientations, max_itera
         out_covariances[k] = 0.5 * (covariance + covariance.T)
     return (out_means, out_covariances, objective_out, gradient_out, iterations_out, converged_out, cut_out,
             start_out)
+
+
+@njit(cache=True)
+def spd_inverses(covariances):
+    """``Σ⁻¹`` ``(N, d, d)``, ``log det Σ`` ``(N,)`` and ``ok`` ``(N,)`` by a Cholesky factor per matrix;
+    ``ok`` is False where the factorization failed (those rows are left for the regularized numpy path)."""
+    n, d = covariances.shape[0], covariances.shape[1]
+    inverses = np.zeros((n, d, d))
+    log_dets = np.zeros(n)
+    ok = np.ones(n, np.bool_)
+    factor = np.zeros((d, d))
+    inverse_factor = np.zeros((d, d))
+    for m in range(n):
+        good = True
+        for i in range(d):
+            for j in range(i + 1):
+                total = covariances[m, i, j]
+                for k in range(j):
+                    total -= factor[i, k] * factor[j, k]
+                if i == j:
+                    if total <= 0.0:
+                        good = False
+                        break
+                    factor[i, i] = math.sqrt(total)
+                else:
+                    factor[i, j] = total / factor[j, j]
+            if not good:
+                break
+        if not good:
+            ok[m] = False
+            continue
+        # L⁻¹ by forward substitution, then Σ⁻¹ = L⁻ᵀ L⁻¹
+        for c in range(d):
+            for i in range(d):
+                total = 1.0 if i == c else 0.0
+                for k in range(c, i):
+                    total -= factor[i, k] * inverse_factor[k, c]
+                inverse_factor[i, c] = total / factor[i, i] if i >= c else 0.0
+        value = 0.0
+        for i in range(d):
+            value += 2.0 * math.log(factor[i, i])
+            for j in range(i + 1):
+                total = 0.0
+                for k in range(i, d):
+                    total += inverse_factor[k, i] * inverse_factor[k, j]
+                inverses[m, i, j] = total
+                inverses[m, j, i] = total
+        log_dets[m] = value
+    return inverses, log_dets, ok
