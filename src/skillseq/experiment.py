@@ -346,12 +346,13 @@ def _single_skill_job(job: tuple[str, str, str, int, str, dict]) -> dict:
     if not ready:
         return {"skill": name, "instance": instance, "seed": seed, "success": False, "reason": ready.reason}
     start_objects = {o: demonstrator.cell.object_pose(o) for o in ("cap", "peg")}
+    started_at = demonstrator.cell.time
     env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=seed, **noise)
     state = env.observe()
     means, _ = skill.global_gaussians(state)
     result = execute(Task.compose([skill]), env, goal=means[final])
     env.track(np.repeat(env.cell.robot_state()[None], 2, axis=0), settle=SETTLE)
-    verdict = skill_succeeded(env.cell, name, instance, start_objects)
+    verdict = skill_succeeded(env.cell, name, instance, start_objects, started_at)
     return {"skill": name, "instance": instance, "seed": seed, "success": bool(verdict), "reason": verdict.reason,
             "max_position_error": result.max_position_error}
 
@@ -390,8 +391,9 @@ class JudgedEnvironment:
         if name != reference.skill:
             raise RuntimeError(f"skill {position} of the sequence is {name}, the reference is for {reference.skill}")
         start = {o: self.env.cell.object_pose(o) for o in ("cap", "peg")}
+        started_at = self.env.cell.time
         result = self.env.track(reference, settle=SETTLE)
-        verdict = skill_succeeded(self.env.cell, name, instance, start)
+        verdict = skill_succeeded(self.env.cell, name, instance, start, started_at)
         self.references.append(reference.states)
         self.executed.append(result.states)
         self.verdicts.append({"skill": name, "instance": instance, "success": bool(verdict), "reason": verdict.reason,

@@ -91,7 +91,7 @@ def test_bad_requests_to_the_cell_raise_sim_errors():
     with pytest.raises(SimError, match="grasp instance must be one of"):
         skills.grasp_geometry("sideways")
     with pytest.raises(SimError, match="unknown skill"):
-        predicates.skill_succeeded(None, "fly", "x", {})
+        predicates.skill_succeeded(None, "fly", "x", {}, 0.0)
 
 
 def test_tracking_until_a_sample_and_then_the_rest_is_tracking_the_whole():

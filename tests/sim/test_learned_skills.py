@@ -23,12 +23,13 @@ def test_learned_pick_picks_the_peg_from_a_new_state():
     demonstrator = ScriptedDemonstrator()
     assert demonstrator.prepare("pick", "peg", np.random.default_rng(12_345))
     start = {name: demonstrator.cell.object_pose(name) for name in ("cap", "peg")}
+    started_at = demonstrator.cell.time
     env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=1, position_noise=0.0,
                               orientation_noise=0.0)
     state = env.observe()
     means, _ = skill.global_gaussians(state)
     result = ss.execute(ss.Task.compose([skill]), env, goal=means[skill.model.final_components[0]])
-    verdict = skill_succeeded(env.cell, "pick", "peg", start)
+    verdict = skill_succeeded(env.cell, "pick", "peg", start, started_at)
     assert verdict, verdict.reason
     assert result.steps[0].result.info["max_error"] < 0.02       # the impedance controller follows the LQT
 

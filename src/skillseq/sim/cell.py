@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from skillseq.errors import SimError
+from skillseq.sim.safety import SafetyMonitor
 from skillseq.sim.scene import (ARM_JOINTS, DEFAULT_LAYOUT, FINGER_JOINTS, CellLayout, CellObject, InitialState,
                                 build_model)
 
@@ -47,6 +48,7 @@ class Cell:
         self.object_names: tuple[str, ...] = ("cap", "peg") + tuple(self.user_objects)
         self.mark_geom = m.geom("cap_mark").id
         self.initial: InitialState | None = None
+        self.safety = SafetyMonitor(self.model, self.data)
 
     # -- episode --------------------------------------------------------------------------------
 
@@ -66,6 +68,7 @@ class Cell:
         self.model.geom_rgba[self.mark_geom] = DEFECT_MARK_RGBA if initial.defective else GOOD_MARK_RGBA
         self.initial = initial
         mujoco.mj_forward(self.model, d)
+        self.safety.clear()
 
     @property
     def time(self) -> float:

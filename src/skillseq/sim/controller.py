@@ -220,6 +220,7 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
         for i in range(n_steps):
             controller.apply(poses[i], twist, widths[i])
             mujoco.mj_step(m, d)
+            cell.safety.step()
             if hook is not None:
                 hook(cell)
     followed = reference if until is None else reference[:until]

@@ -35,9 +35,10 @@ from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, ImpedanceContro
 from skillseq.sim.predicates import Verdict, skill_succeeded
 from skillseq.sim.scene import CapState, InitialState, rotation_about, sample_initial_state
 
-DEMONSTRATOR_VERSION = 2
+DEMONSTRATOR_VERSION = 3
 """Bumped whenever the scripts, the cell or the controller change what a seed records (caches of
-demonstrations, e.g. :mod:`skillseq.experiment`'s, are keyed by it). 2: re_orient ends in the ready pose."""
+demonstrations, e.g. :mod:`skillseq.experiment`'s, are keyed by it). 2: re_orient ends in the ready pose;
+3: arm links collide, station and container moved clear of them, side grasp closes along −y."""
 
 CLOSED = 0.0          # reference width that closes the gripper (the servo force limit decides the grip)
 SPEED_RANGE = (0.8, 1.2)  # ± 20 % speed variation of the teacher
@@ -334,11 +335,13 @@ class ScriptedDemonstrator:
         if instance not in sk.SKILLS[skill]:
             raise SimError(f"{skill} has instances {sk.SKILLS[skill]}, not {instance!r}")
         start_objects = {name: self.cell.object_pose(name) for name in ("cap", "peg")}
+        started_at = self.cell.time
         waypoints = SCRIPTS[skill](self.cell, instance, rng)
         speed = rng.uniform(*SPEED_RANGE) if speed is None else speed
         reference = min_jerk_reference(self.cell.robot_state(), waypoints, speed)
         log = track(self.cell, self.controller, reference, hook=self.hook, settle=SETTLE)
-        return SkillRun(log, skill_succeeded(self.cell, skill, instance, start_objects), start_objects)
+        return SkillRun(log, skill_succeeded(self.cell, skill, instance, start_objects, started_at),
+                        start_objects)
 
     def prepare(self, skill: str, instance: str, rng: np.random.Generator) -> Verdict:
         """Reset the cell into a random precondition state of ``skill``/``instance``: sample the scene,

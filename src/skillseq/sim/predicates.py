@@ -15,7 +15,7 @@ from skillseq.geometry import quaternion
 from skillseq.sim.cell import Cell
 from skillseq.sim.perception import classify_cap_state
 from skillseq.sim.scene import CapState
-from skillseq.sim.skills import peg_top_in_station
+from skillseq.sim.skills import SKILLS, peg_top_in_station
 
 LIFT_HEIGHT = 0.04        # m above the surface an object started on, to count as lifted
 REST_TOLERANCE = 0.006    # m between the cap's height and its resting height on a surface
@@ -144,9 +144,31 @@ def cap_in_container(cell: Cell) -> Verdict:
     return _released(cell, "cap") or Verdict(True, "cap in the container")
 
 
-def skill_succeeded(cell: Cell, skill: str, instance: str, start: dict[str, np.ndarray]) -> Verdict:
+def safe_since(cell: Cell, time: float) -> Verdict:
+    """No arm link touched anything and no joint rode its limit since simulated ``time`` (s)
+    (:mod:`skillseq.sim.safety`); otherwise the first such event, with its time and duration."""
+    events = cell.safety.since(time)
+    if not events:
+        return Verdict(True, "no arm contact, no joint limit")
+    first = events[0]
+    more = f" (+{len(events) - 1} more)" if len(events) > 1 else ""
+    return Verdict(False, f"{first.what} at t={first.start:.2f} s for {first.duration:.2f} s{more}")
+
+
+def skill_succeeded(cell: Cell, skill: str, instance: str, start: dict[str, np.ndarray],
+                    started_at: float) -> Verdict:
     """Success of ``skill``/``instance`` on the cell's state after it; ``start`` holds the object
-    poses {'cap', 'peg'} (7,) at the skill's start."""
+    poses {'cap', 'peg'} (7,) at the skill's start, ``started_at`` its simulated start time (s). A skill
+    during which the arm touched anything or a joint rode its limit failed (:func:`safe_since`)."""
+    if skill not in SKILLS:
+        raise SimError(f"unknown skill {skill!r}")
+    safe = safe_since(cell, started_at)
+    if not safe:
+        return safe
+    return _skill_outcome(cell, skill, instance, start)
+
+
+def _skill_outcome(cell: Cell, skill: str, instance: str, start: dict[str, np.ndarray]) -> Verdict:
     if skill == "grasp":
         return grasped_and_lifted(cell, "cap", start["cap"][2])
     if skill == "pick":
@@ -167,7 +189,13 @@ def skill_succeeded(cell: Cell, skill: str, instance: str, start: dict[str, np.n
 
 
 def task_succeeded(cell: Cell, task: str) -> Verdict:
-    """Task-1 ('task1': cap on the peg in the station) or Task-2 ('task2': cap in the container)."""
+    """Task-1 ('task1': cap on the peg in the station) or Task-2 ('task2': cap in the container), with no
+    arm contact and no joint limit since the cell's reset."""
+    if task not in ("task1", "task2"):
+        raise SimError(f"task must be 'task1' or 'task2', got {task!r}")
+    safe = safe_since(cell, 0.0)
+    if not safe:
+        return safe
     if task == "task1":
         return cap_on_peg(cell)
     if task == "task2":

@@ -5,9 +5,9 @@ World frame ``g``: origin at the robot base, x forward, y to the robot's left, z
 ====================  ==========================================================================
 inspection platform   box, top at z = 0.04, x ∈ [0.38, 0.62], y ∈ [−0.16, 0.16]; its left (+y) and
                       right (−y) edges are where caps are re-oriented, translated to and side-grasped
-assembly station      block at (0.45, −0.40), top z = 0.07, with a square hole (half-width 12 mm,
+assembly station      block at (0.30, −0.42), top z = 0.07, with a square hole (half-width 12 mm,
                       40 mm deep, 6 mm chamfer) that takes the peg
-container             open box at (0.28, 0.42), inner 0.18 × 0.18 m, walls 0.10 m high
+container             open box at (0.15, 0.45), inner 0.18 × 0.18 m, walls 0.10 m high
 cap ``c``             octagonal metal cup, 48 mm across flats, 50 mm tall, a 36 mm blind hole
                       from below (fits over the peg), ≈ 0.11 kg
 peg ``p``             cylinder r = 11 mm, 100 mm tall, ≈ 0.10 kg, starts standing at (0.27, −0.25)
@@ -65,13 +65,15 @@ class CellLayout:
     platform_center: tuple[float, float] = (0.50, 0.0)
     platform_half: tuple[float, float] = (0.12, 0.16)
     platform_top: float = 0.04
-    station_center: tuple[float, float] = (0.45, -0.40)
+    # station and container stand clear of the arm's links while caps are handled at the platform's
+    # edges (at (0.45, −0.40) and (0.28, 0.42), link 6 hit the peg and link 5 the container wall)
+    station_center: tuple[float, float] = (0.30, -0.42)
     station_half: float = 0.05
     station_top: float = 0.07
     hole_half: float = 0.012        # 1 mm clearance around the peg: it stands straight in it
     hole_depth: float = 0.04
     hole_chamfer: float = 0.006
-    container_center: tuple[float, float] = (0.28, 0.42)
+    container_center: tuple[float, float] = (0.15, 0.45)
     container_inner_half: float = 0.09
     container_wall: float = 0.01
     container_height: float = 0.10

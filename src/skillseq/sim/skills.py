@@ -10,7 +10,7 @@ Grasps, as TCP poses in the cap frame ``c`` (cap frame: module :mod:`skillseq.si
 instance        cap state                   approach (in ``c``)  closing axis, TCP position (in ``c``)
 ==============  ==========================  ===================  =====================================
 ``top``         standing, anywhere          −z (from above)      x; 12 mm below the top face
-``side``        standing at the left edge,  −x (from beyond the  y; 5 mm above the centre
+``side``        standing at the left edge,  −x (from beyond the  −y; 5 mm above the centre
                 yaw 90° (left by translate) edge, horizontal)
 ``flat_left``   lying, top facing +y        +y (from above)      x; at the centre of mass, 5 mm up
 ``flat_right``  lying, top facing −y        −y (from above)      x; at the centre of mass, 5 mm up
@@ -19,7 +19,8 @@ instance        cap state                   approach (in ``c``)  closing axis, T
 Re-orientation and side grasps need the hand horizontal with its body below the cap's middle, so
 they happen only at the platform's left/right edges, the hand hanging beyond them (as in the paper).
 A ``flat_left`` cap is turned up by +90° about world x and placed at the right edge; a
-``flat_right`` cap by −90° and placed at the left edge.
+``flat_right`` cap by −90° and placed at the left edge. The side grasp closes along −y rather than +y
+(the same grasp for the symmetric fingers): with +y, joint 7 rode its upper limit.
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ def grasp_geometry(instance: str, layout: CellLayout = DEFAULT_LAYOUT) -> GraspG
         q = hand_orientation(-EZ, EX)
         return GraspGeometry(np.concatenate([[0.0, 0.0, layout.cap_height / 2 - 0.012], q]), -EZ)
     if instance == "side":
-        q = hand_orientation(-EX, EY)
+        q = hand_orientation(-EX, -EY)
         return GraspGeometry(np.concatenate([[0.0, 0.0, 0.005], q]), -EX)
     if instance == "flat_left":   # world up is −y of the cap frame
         q = hand_orientation(EY, EX)

@@ -11,8 +11,9 @@
     torques, including gravity compensation: no body has gravcomp);
   * joint friction is small and joints carry a rotor armature, so that a 1 ms explicit-in-velocity
     step is stable and the impedance controller is not fighting large unmodelled Coulomb friction;
-  * collision: only the hand and the finger pads collide (boxes); the arm links are visual, the
-    scripted motions keep them clear of the cell.
+  * collision: the hand and the finger pads are boxes; links 1-7 collide through the convex hulls of
+    their visual meshes (class arm_collision: contype 2, conaffinity 1, so they touch the cell and the
+    objects but not each other); skillseq.sim.safety fails a skill whose arm touches anything.
   * the gripper is a width servo (tendon = sum of the two finger joints = opening width in metres)
     with a force limit, like the Franka hand's grasp force.
 -->
@@ -31,6 +32,9 @@
       </default>
       <default class="collision">
         <geom type="box" group="3" rgba="0.9 0.4 0.2 0.4" density="0"/>
+      </default>
+      <default class="arm_collision">
+        <geom type="mesh" group="3" contype="2" conaffinity="1" density="0" rgba="0.9 0.4 0.2 0.3"/>
       </default>
       <default class="finger_pad">
         <!-- high friction and torsional friction (condim 4) so that a cap held by two pads
@@ -69,40 +73,58 @@
                   fullinertia="0.70337 0.70661 0.009117 -0.000139 0.006772 0.019169"/>
         <joint name="joint1" axis="0 0 1" range="-2.8973 2.8973"/>
         <geom class="white" mesh="link1_white"/> <geom class="dark" mesh="link1_dark"/>
+        <geom class="arm_collision" name="link1_white_hull" mesh="link1_white"/>
+        <geom class="arm_collision" name="link1_dark_hull" mesh="link1_dark"/>
         <geom class="grey" mesh="link1_grey"/>
+        <geom class="arm_collision" name="link1_grey_hull" mesh="link1_grey"/>
         <body name="link2" quat="1 -1 0 0">
           <inertial pos="-0.003141 -0.02872 0.003495" mass="0.646926"
                     fullinertia="0.007962 0.02811 0.025995 -0.003925 0.010254 0.000704"/>
           <joint name="joint2" axis="0 0 1" range="-1.7628 1.7628"/>
           <geom class="white" mesh="link2_white"/> <geom class="dark" mesh="link2_dark"/>
+          <geom class="arm_collision" name="link2_white_hull" mesh="link2_white"/>
+          <geom class="arm_collision" name="link2_dark_hull" mesh="link2_dark"/>
           <geom class="grey" mesh="link2_grey"/> <geom class="accent" mesh="link2_accent"/>
+          <geom class="arm_collision" name="link2_grey_hull" mesh="link2_grey"/>
           <body name="link3" pos="0 -0.316 0" quat="1 1 0 0">
             <inertial pos="0.027518 0.039252 -0.066502" mass="3.228604"
                       fullinertia="0.037242 0.036155 0.01083 -0.004761 -0.011396 -0.012805"/>
             <joint name="joint3" axis="0 0 1" range="-2.8973 2.8973"/>
             <geom class="white" mesh="link3_white"/> <geom class="dark" mesh="link3_dark"/>
+            <geom class="arm_collision" name="link3_white_hull" mesh="link3_white"/>
+            <geom class="arm_collision" name="link3_dark_hull" mesh="link3_dark"/>
             <body name="link4" pos="0.0825 0 0" quat="1 1 0 0">
               <inertial pos="-0.05317 0.104419 0.027454" mass="3.587895"
                         fullinertia="0.025853 0.019552 0.028323 0.007796 -0.001332 0.008641"/>
               <joint name="joint4" axis="0 0 1" range="-3.0718 -0.0698"/>
               <geom class="white" mesh="link4_white"/> <geom class="dark" mesh="link4_dark"/>
+              <geom class="arm_collision" name="link4_white_hull" mesh="link4_white"/>
+              <geom class="arm_collision" name="link4_dark_hull" mesh="link4_dark"/>
               <body name="link5" pos="-0.0825 0.384 0" quat="1 -1 0 0">
                 <inertial pos="-0.011953 0.041065 -0.038437" mass="1.225946"
                           fullinertia="0.035549 0.029474 0.008627 -0.002117 -0.004037 0.000229"/>
                 <joint name="joint5" axis="0 0 1" range="-2.8973 2.8973"/>
                 <geom class="white" mesh="link5_white"/> <geom class="dark" mesh="link5_dark"/>
+                <geom class="arm_collision" name="link5_white_hull" mesh="link5_white"/>
+                <geom class="arm_collision" name="link5_dark_hull" mesh="link5_dark"/>
                 <body name="link6" quat="1 1 0 0">
                   <inertial pos="0.060149 -0.014117 -0.010517" mass="1.666555"
                             fullinertia="0.001964 0.004354 0.005433 0.000109 -0.001158 0.000341"/>
                   <joint name="joint6" axis="0 0 1" range="-0.0175 3.7525"/>
                   <geom class="white" mesh="link6_white"/> <geom class="dark" mesh="link6_dark"/>
+                  <geom class="arm_collision" name="link6_white_hull" mesh="link6_white"/>
+                  <geom class="arm_collision" name="link6_dark_hull" mesh="link6_dark"/>
                   <geom class="grey" mesh="link6_grey"/>
+                  <geom class="arm_collision" name="link6_grey_hull" mesh="link6_grey"/>
                   <body name="link7" pos="0.088 0 0" quat="1 1 0 0">
                     <inertial pos="0.010517 -0.004252 0.061597" mass="0.735522"
                               fullinertia="0.012516 0.010027 0.004815 -0.000428 -0.001196 -0.000741"/>
                     <joint name="joint7" axis="0 0 1" range="-2.8973 2.8973"/>
                     <geom class="white" mesh="link7_white"/> <geom class="dark" mesh="link7_dark"/>
+                    <geom class="arm_collision" name="link7_white_hull" mesh="link7_white"/>
+                    <geom class="arm_collision" name="link7_dark_hull" mesh="link7_dark"/>
                     <geom class="grey" mesh="link7_grey"/>
+                    <geom class="arm_collision" name="link7_grey_hull" mesh="link7_grey"/>
                     <!-- flange 0.107 along the last axis; the hand is mounted rotated by -pi/4 -->
                     <body name="hand" pos="0 0 0.107" quat="0.9238795 0 0 -0.3826834">
                       <inertial pos="-0.01 0 0.03" mass="0.73" diaginertia="0.001 0.0025 0.0017"/>
