@@ -381,7 +381,7 @@ API_CASES = [
     (lambda: ss.Demonstration(demo_robot(), dt="0.02"), InvalidDemonstration, "dt .*expected a real number"),
     (lambda: ss.Demonstration(demo_robot(), objects=None), InvalidDemonstration, "objects: expected a mapping"),
     (lambda: ss.Demonstration(demo_robot(), objects={"cap": "abc"}), InvalidDemonstration, "expected an array"),
-    (lambda: ss.Demonstration(demo_robot(), label=3), InvalidDemonstration, "label: expected a string"),
+    (lambda: ss.Demonstration(demo_robot(), label=3, dt=0.02), InvalidDemonstration, "label: expected a string"),
     (lambda: ss.Demonstration(demo_robot() * 1e150), InvalidDemonstration, "exceeds the coordinate limit"),
     (lambda: ss.Demonstration(demo_robot().astype(complex)), InvalidDemonstration, "expected real numbers"),
     (lambda: ss.State(demo_robot()[0], objects="abc"), InvalidInput, "state.objects: expected a mapping"),

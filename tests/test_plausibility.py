@@ -46,13 +46,15 @@ def test_implausible_gripper_opening_warns(gripper, warns):
         no_warning(ss.Demonstration, robot=line(gripper=gripper), dt=0.02)
 
 
-def test_scalar_last_quaternions_are_suspected_in_robot_and_objects():
+def test_scalar_last_quaternions_of_the_hand_are_suspected():
     with pytest.warns(SkillseqWarning, match=r"robot: every quaternion has w ≈ 0 and its last entry ≈ ±1"):
         ss.Demonstration(robot=line(quaternion=[0.0, 0.0, 0.0, 1.0]), dt=0.02)
-    with pytest.warns(SkillseqWarning, match=r"objects\['cap'\]: every quaternion"):
-        ss.Demonstration(robot=line(), objects={"cap": [0.5, 0, 0, 0.02, 0.0, 0.0, -0.9998]}, dt=0.02)
-    # w = 0 with the last entry 0 (pointing down), or the last entry near 1 with w not near 0: no warning
-    no_warning(ss.Demonstration, robot=line(), objects={"cap": [0.5, 0, 0, 0.7071, 0, 0, 0.7071]}, dt=0.02)
+    with pytest.warns(SkillseqWarning, match=r"'demo3': robot: every quaternion"):
+        ss.Demonstration(robot=line(quaternion=[0.05, 0.0, 0.0, -0.99875]), dt=0.02, label="demo3")
+    # w = 0 with the last entry 0 (pointing down), or the last entry near 1 with w not near 0: no warning;
+    # an object turned half a turn about z is an ordinary pose: no warning either
+    no_warning(ss.Demonstration, robot=line(quaternion=[0.7071, 0, 0, 0.7071]), dt=0.02)
+    no_warning(ss.Demonstration, robot=line(), objects={"cap": [0.5, 0, 0, 0.02, 0.0, 0.0, -0.9998]}, dt=0.02)
 
 
 def test_one_sample_of_a_turning_demonstration_near_scalar_last_does_not_warn():

@@ -75,9 +75,8 @@ class Demonstration:
             validation.text(self.label, "demonstration.label", InvalidDemonstration)
         where = f"demonstration{'' if self.label is None else ' ' + repr(self.label)}"
         plausibility.check_gripper(robot[:, 7], f"{where}: robot", stacklevel=3)
+        # the hand only: an object turned half a turn about z is as likely as any other, a tool pointing up is not
         plausibility.check_quaternion_order(robot[:, 3:7], f"{where}: robot", stacklevel=3)
-        for name, poses in checked.items():
-            plausibility.check_quaternion_order(poses[:, 3:7], f"{where}: objects['{name}']", stacklevel=3)
         object.__setattr__(self, "robot", robot)
         object.__setattr__(self, "objects", checked)
         object.__setattr__(self, "dt", dt)

@@ -52,7 +52,9 @@ def check_gripper(gripper: np.ndarray, where: str, stacklevel: int = 1) -> bool:
 
 def check_quaternion_order(quaternions: np.ndarray, where: str, stacklevel: int = 1) -> bool:
     """Warn when unit quaternions ``(T, 4)`` read as ``(w, x, y, z)`` look like ``(x, y, z, w)``: every
-    ``|w| < 0.1`` while every ``|q[3]| > 0.9``."""
+    ``|w| < 0.1`` while every ``|q[3]| > 0.9``. Read as ``(w, x, y, z)`` that is half a turn about z: for a
+    gripper, its approach axis pointing up through a whole demonstration; an identity written scalar last is
+    far more likely. (Objects are not checked: half a turn about z is an ordinary object pose.)"""
     q = np.atleast_2d(quaternions)
     if len(q) and np.all(np.abs(q[:, 0]) < SCALAR_LAST_W) and np.all(np.abs(q[:, 3]) > SCALAR_LAST_LAST):
         return warn(f"{where}: every quaternion has w ≈ 0 and its last entry ≈ ±1 (e.g. {np.round(q[0], 3).tolist()}); "
