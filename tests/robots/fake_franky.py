@@ -286,3 +286,8 @@ def installed():
             sys.modules.pop("franky", None)
         else:
             sys.modules["franky"] = saved
+
+
+def camera() -> dict:
+    """A pose source for ``skillseq record --pose-source tests.robots.fake_franky:camera``: one fixed cap."""
+    return {"cap": [0.5, -0.1, 0.05, 1.0, 0.0, 0.0, 0.0]}

@@ -234,6 +234,17 @@ def test_cli_record_on_the_fake_robot(fake, tmp_path, capsys):
     assert "3 demonstrations in" in capsys.readouterr().out
 
 
+def test_cli_record_with_a_pose_source_callable(fake, tmp_path):
+    from skillseq import cli
+    from skillseq.demonstration import load_demonstrations
+    out = tmp_path / "grasp.demos"
+    assert cli.main(["record", "--robot", "robot", "--duration", "0.06", "--rate", "100", "--pose-source",
+                     "tests.robots.fake_franky:camera", "--guiding", "none", "-o", str(out)]) == 0
+    demo, = load_demonstrations(out)
+    assert demo.n_samples == 7 and demo.dt == pytest.approx(0.01)
+    np.testing.assert_allclose(demo.objects["cap"], np.repeat([fake_franky.camera()["cap"]], 7, axis=0))
+
+
 @pytest.mark.parametrize("extra, message", [
     (["--count", "0"], "--count: must be at least 1"),
     (["--objects", "missing.json"], "missing.json"),
