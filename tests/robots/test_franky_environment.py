@@ -87,9 +87,14 @@ def test_track_sends_waypoints_with_the_references_timing_and_measures_at_the_in
     speed = np.linalg.norm(np.stack([w.target.velocity.end_effector_twist.linear for w in motion.waypoints]), axis=1)
     np.testing.assert_allclose(speed[:-1], np.linalg.norm([0.05, -0.02, -0.03]) / 0.2, rtol=1e-9)
     assert speed[-1] == 0.0
-    # the fake follows exactly: errors are the sampling delay after each instant (well under 2 mm at 0.3 m/s)
+    # the fake follows exactly, so each measured state is the reference at the moment it was read: on the line and
+    # in order (how far along depends on when the motion started and on scheduling, not on the robot)
     assert result.states.shape == (11, 8)
-    assert result.info["max_error"] < 0.002
+    direction = np.array([0.05, -0.02, -0.03]) / np.linalg.norm([0.05, -0.02, -0.03])
+    offsets = result.states[:, :3] - start[:3]
+    along = offsets @ direction
+    np.testing.assert_allclose(offsets, np.outer(along, direction), atol=1e-12)
+    assert np.all(np.diff(along) >= -1e-12) and along[-1] == pytest.approx(np.linalg.norm([0.05, -0.02, -0.03]))
     assert result.info["final_error"] < 1e-9
     np.testing.assert_allclose(result.info["errors"], np.linalg.norm(result.states[:, :3] - reference.states[:, :3],
                                                                      axis=1))
@@ -185,7 +190,12 @@ def test_impedance_controller_streams_interpolated_references(fake):
     motion = env.robot.motions[-1]
     assert isinstance(motion, fake.CartesianImpedanceTrackingMotion)
     np.testing.assert_allclose(motion.reference.target.translation, reference.states[-1, :3], atol=1e-12)
-    assert result.info["final_error"] < 1e-9 and result.info["max_error"] < 0.004
+    assert result.info["final_error"] < 1e-9
+    # the fake sits on the streamed target, so every measured state is the reference interpolated somewhere on
+    # its line (how far along depends on the scheduling of the loop, not on the controller)
+    offsets = result.states[:, :3] - reference.states[0, :3]
+    np.testing.assert_allclose(offsets[:, [0, 2]], 0.0, atol=1e-12)
+    assert np.all((offsets[:, 1] >= -1e-12) & (offsets[:, 1] <= 0.03 + 1e-12)) and np.all(np.diff(offsets[:, 1]) >= 0)
     assert env.robot.stopped >= 1 and not env.robot.is_in_control
 
 

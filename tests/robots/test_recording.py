@@ -48,18 +48,23 @@ class Arm:
             self.exited += 1
 
 
-def test_samples_follow_the_robot_clock_at_the_rate():
-    for clock_rate in (1.0, 0.5):           # a simulator at half real time is still sampled every dt of its clock
-        arm = Arm(rate=clock_rate)
+def test_samples_lie_on_the_robot_clocks_grid():
+    for clock_rate, observe_seconds in ((1.0, 0.0), (0.5, 0.0), (1.0, 0.03)):
+        # a simulator at half real time is still sampled every dt of its clock; an observe() slower than the
+        # period (30 ms at 50 Hz) skips instants while recording and is interpolated back onto the grid
+        arm = Arm(rate=clock_rate, observe_seconds=observe_seconds)
         assert isinstance(arm, Recordable)
         demo = record_demonstration(arm, 0.2, rate=50.0, guiding="zero_torque", label="slide")
         assert demo.n_samples == 11 and demo.dt == pytest.approx(0.02) and demo.label == "slide"
-        # sample k is taken within a few ms after t0 + k·dt: positions advance by SPEED·dt per sample
-        steps = np.diff(demo.robot[:, 0])
-        np.testing.assert_allclose(steps, SPEED * 0.02, atol=SPEED * 0.01)
-        np.testing.assert_allclose(demo.robot[-1, 0] - demo.robot[0, 0], SPEED * 0.2, atol=SPEED * 0.01)
+        # the TCP moves linearly in robot time, so the grid samples advance by SPEED·dt (up to the few ms the test
+        # process may be descheduled between reading the clock and observing; unresampled 30 ms samples would be
+        # 1 mm off)
+        np.testing.assert_allclose(np.diff(demo.robot[:, 0]), SPEED * 0.02, atol=3e-4)
+        np.testing.assert_allclose(demo.robot[:, 3:7], np.repeat([[0.0, 1.0, 0.0, 0.0]], 11, axis=0), atol=1e-12)
         assert demo.objects["cap"].shape == (11, 7)
         assert arm.modes == ["zero_torque"] and arm.exited == 1
+        if observe_seconds:
+            assert arm.n_observed < 11          # instants were skipped, not sampled late one after another
 
 
 def test_until_stops_at_the_first_true_sample():
@@ -76,9 +81,9 @@ def test_pose_source_changing_its_objects_is_refused_and_guiding_ends():
     assert arm.exited == 1
 
 
-def test_too_slow_observation_is_reported():
-    arm = Arm(observe_seconds=0.05)
-    with pytest.raises(RobotError, match=r"sample \d+ taken \d+ ms late \(period 10 ms\)"):
+def test_far_too_slow_observation_is_reported():
+    arm = Arm(observe_seconds=0.1)
+    with pytest.raises(RobotError, match=r"\d+ ms between samples 0 and 1 \(period 10 ms\)"):
         record_demonstration(arm, 0.5, rate=100.0)
     assert arm.exited == 1
 
