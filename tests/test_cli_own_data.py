@@ -104,4 +104,3 @@ def test_run_executes_a_task_file_in_the_cell_with_the_users_object(files, capsy
                  str(files / "objects.json"), "--position-noise", "0", "--orientation-noise", "0"]) == 0
     printed = capsys.readouterr().out
     assert "executed reach in the cell" in printed and "| 0: reach | " in printed
-
