@@ -9,13 +9,7 @@ from collections.abc import Callable
 
 def median_seconds(function: Callable[[], object], n_runs: int) -> float:
     """Median wall time of ``function()`` over ``n_runs`` calls after one warm-up call, in seconds."""
-    function()
-    times = []
-    for _ in range(n_runs):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return median_wall_and_cpu(function, n_runs)[0]
 
 
 def median_wall_and_cpu(function: Callable[[], object], n_runs: int) -> tuple[float, float]:

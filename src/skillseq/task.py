@@ -199,15 +199,7 @@ class Task(archive.Archived):
         """
         state = as_state(state)
         horizon = self.model.mean_length if horizon is None else validation.horizon(horizon)
-        try:
-            result = plan_components(self.model, state.frame_poses(self.model.frames), state.robot, goal, horizon,
-                                     restrict_final)
-        except InfeasibleHorizon as exc:
-            raise InfeasibleHorizon(infeasibility_message(self.model, self.junctions, self.names, self.options, horizon,
-                                                          str(exc))) from None
-        return Plan(path=result.path, segments=self._split(result.path), component_segments=result.segments,
-                    log_likelihood=result.log_likelihood, means=result.means, covariances=result.covariances,
-                    state=state, goal=None if goal is None else np.array(goal, dtype=float))
+        return self._planned(state, state.robot, goal, horizon, restrict_final, None)
 
     def replan(self, frames: State, robot: np.ndarray, goal: np.ndarray | None, horizon: int,
                current: tuple[int, int], restrict_final: bool = True) -> Plan:
@@ -218,6 +210,11 @@ class Task(archive.Archived):
         Returns:
             :class:`Plan` over the ``horizon`` remaining steps, ``state`` = ``frames.with_robot(robot)``.
         """
+        return self._planned(frames, robot, goal, horizon, restrict_final, current)
+
+    def _planned(self, frames: State, robot: np.ndarray, goal: np.ndarray | None, horizon: int, restrict_final: bool,
+                 current: tuple[int, int] | None) -> Plan:
+        """The plan of :meth:`plan` and :meth:`replan`: frames from ``frames``, ξ_1 = ``robot``."""
         try:
             result = plan_components(self.model, frames.frame_poses(self.model.frames), robot, goal, horizon,
                                      restrict_final, current=current)
@@ -226,7 +223,8 @@ class Task(archive.Archived):
                                                           str(exc))) from None
         return Plan(path=result.path, segments=self._split(result.path), component_segments=result.segments,
                     log_likelihood=result.log_likelihood, means=result.means, covariances=result.covariances,
-                    state=frames.with_robot(robot), goal=None if goal is None else np.array(goal, dtype=float))
+                    state=frames if current is None else frames.with_robot(robot),
+                    goal=None if goal is None else np.array(goal, dtype=float))
 
     def _split(self, path: np.ndarray) -> tuple[SkillSegment, ...]:
         """Cut s* where the provenance position changes; skills must own contiguous pieces, in task order
