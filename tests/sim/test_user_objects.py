@@ -54,6 +54,9 @@ def test_fixed_objects_and_frames_are_observed_where_placed_and_free_ones_fall_a
     (dict(name="box", pose=(0, 0, 0) + IDENTITY, shape="mjcf"), "give mjcf exactly when shape is 'mjcf'"),
     (dict(name="box", pose=(0, 0, 0) + IDENTITY, shape="frame", free=True), "cannot be free"),
     (dict(name="box", pose=(0, 0, 0) + IDENTITY, mass=0.0), "mass must be positive"),
+    (dict(name="box", pose=(0, 0, 0) + IDENTITY, mass="heavy"), "must be numbers"),
+    (dict(name="box", pose=(0, 0, 0) + IDENTITY, free="no"), "free must be true or false"),
+    (dict(name="box", pose=(0, 0, 0) + IDENTITY, rgba=(1, 0, 0)), "rgba takes 4 numbers"),
 ])
 def test_bad_objects_are_named(kwargs, message):
     with pytest.raises(SimError, match=message):

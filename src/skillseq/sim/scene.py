@@ -151,8 +151,14 @@ class CellObject:
         try:
             pose = np.array(self.pose, dtype=float)
             size = np.array(self.size, dtype=float)
+            rgba = tuple(float(v) for v in self.rgba)
+            mass, friction = float(self.mass), float(self.friction)
         except (TypeError, ValueError) as exc:
-            raise SimError(f"{where}: pose and size must be numbers ({exc})") from None
+            raise SimError(f"{where}: pose, size, rgba, mass and friction must be numbers ({exc})") from None
+        if not isinstance(self.free, (bool, np.bool_)):
+            raise SimError(f"{where}: free must be true or false, got {self.free!r}")
+        if len(rgba) != 4:
+            raise SimError(f"{where}: rgba takes 4 numbers, got {len(rgba)}")
         if pose.shape != (7,) or not np.all(np.isfinite(pose)):
             raise SimError(f"{where}: pose must be 7 finite numbers [x, y, z, qw, qx, qy, qz], got {pose.tolist()}")
         norm = np.linalg.norm(pose[3:])
@@ -166,11 +172,16 @@ class CellObject:
             raise SimError(f"{where}: give mjcf exactly when shape is 'mjcf'")
         if self.shape == "frame" and self.free:
             raise SimError(f"{where}: a frame has no body to move; it cannot be free")
-        if not (np.isfinite(self.mass) and self.mass > 0 and np.isfinite(self.friction) and self.friction >= 0):
-            raise SimError(f"{where}: mass must be positive and friction non-negative, got {self.mass}, {self.friction}")
+        if not (np.isfinite(mass) and mass > 0 and np.isfinite(friction) and friction >= 0):
+            raise SimError(f"{where}: mass must be positive and friction non-negative, got {mass}, {friction}")
+        if not isinstance(self.mjcf, str):
+            raise SimError(f"{where}: mjcf must be a string of MJCF elements")
         object.__setattr__(self, "pose", tuple(float(v) for v in pose))
         object.__setattr__(self, "size", tuple(float(v) for v in size) if expected is not None else ())
-        object.__setattr__(self, "rgba", tuple(float(v) for v in self.rgba))
+        object.__setattr__(self, "rgba", rgba)
+        object.__setattr__(self, "mass", mass)
+        object.__setattr__(self, "friction", friction)
+        object.__setattr__(self, "free", bool(self.free))
 
     @property
     def has_body(self) -> bool:
