@@ -19,6 +19,7 @@ import numpy as np
 
 import skillseq as ss
 from skillseq import synthetic
+from skillseq.models.learning import learn_tphsmm
 
 N_RUNS = 3
 
@@ -33,19 +34,22 @@ CASES = (
 )
 
 
-def _cpu_seconds(function) -> tuple[float, object]:
-    """Median CPU time of this process over ``N_RUNS`` calls (less sensitive to other jobs on the cores)."""
-    cpu, result = [], None
+def _cpu_seconds(functions: dict) -> tuple[dict, dict]:
+    """Median CPU time of this process per function, the functions called in turn ``N_RUNS`` times (so that
+    a change of load on the shared cores hits them alike); returns the medians and the last results."""
+    times = {name: [] for name in functions}
+    results = {}
     for _ in range(N_RUNS):
-        start = time.process_time()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            result = function()
-        cpu.append(time.process_time() - start)
-    return statistics.median(cpu), result
+        for name, function in functions.items():
+            start = time.process_time()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                results[name] = function()
+            times[name].append(time.process_time() - start)
+    return {name: statistics.median(values) for name, values in times.items()}, results
 
 
-def hmmlearn_seconds(demos, frames, n_components: int, n_iterations: int) -> float:
+def hmmlearn_fit(demos, frames, n_components: int, n_iterations: int):
     """hmmlearn's GaussianHMM (full covariances, its own k-means initialization) fitted on the same arrays:
     every sample seen from every frame, ``(N, 8P)``, for exactly ``n_iterations`` EM iterations."""
     from hmmlearn import hmm
@@ -58,23 +62,30 @@ def hmmlearn_seconds(demos, frames, n_components: int, n_iterations: int) -> flo
                                 random_state=0, implementation="scaling")
         return model.fit(arrays, lengths)
 
-    return _cpu_seconds(fit)[0]
+    return fit
 
 
 def main() -> None:
-    print("| skill | demos | samples | frames | B, K | K learned | EM iterations | CPU [s] | hmmlearn, same "
-          "iterations [s] | ratio | B and K chosen: CPU [s] | K chosen | paper [s] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| skill | demos | samples | frames | B, K | K learned | EM iterations | Skill.learn (Θ and Γ) CPU [s] | "
+          "Θ alone (learn_tphsmm) [s] | hmmlearn, same iterations [s] | ratio Θ / hmmlearn | B and K chosen: CPU [s] "
+          "| K chosen | paper t(Θ) [s] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, n_demos, n_samples, instances, frames, n_components, paper in CASES:
         demos = synthetic.approach_demonstrations(n_demos, instances, seed=0, n_samples=n_samples)
-        cpu, skill = _cpu_seconds(lambda: ss.Skill.learn(name, demos, frames, n_components, seed=0,
-                                                         branches=len(instances)))
-        iterations = len(skill.training.log_likelihoods)
-        peer = hmmlearn_seconds(demos, frames, n_components, iterations)
-        auto_cpu, auto = _cpu_seconds(lambda: ss.Skill.learn(name, demos, frames, seed=0))
+        local = [ss.skill.local_trajectories(d, frames) for d in demos]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            iterations = len(learn_tphsmm(local, frames, n_components, branches=len(instances)).log_likelihoods)
+        seconds, results = _cpu_seconds({
+            "skill": lambda: ss.Skill.learn(name, demos, frames, n_components, seed=0, branches=len(instances)),
+            "theta": lambda: learn_tphsmm(local, frames, n_components, seed=0, branches=len(instances)),
+            "hmmlearn": hmmlearn_fit(demos, frames, n_components, iterations),
+            "auto": lambda: ss.Skill.learn(name, demos, frames, seed=0)})
+        skill, auto = results["skill"], results["auto"]
+        cpu, theta, peer, auto_cpu = (seconds[key] for key in ("skill", "theta", "hmmlearn", "auto"))
         total = sum(len(s) for s in skill.training.sequences)
         print(f"| {name} | {n_demos} | {total} | {{{', '.join(frames)}}} | {len(instances)}, {n_components} | "
-              f"{skill.model.n_components} | {iterations} | {cpu:.2f} | {peer:.2f} | {cpu / peer:.2f} | "
+              f"{skill.model.n_components} | {iterations} | {cpu:.2f} | {theta:.2f} | {peer:.2f} | {theta / peer:.2f} | "
               f"{auto_cpu:.2f} | {auto.model.n_components} (B = {auto.info['branches']}) | {paper:.0f} |")
 
 

@@ -67,3 +67,17 @@ def test_forward_backward_survives_unreachable_emissions():
     posteriors = hmm.forward_backward(emission, np.array([6]), np.array([1.0, 0.0, 0.0]), trans)
     assert np.all(np.isfinite(posteriors.gamma))
     np.testing.assert_allclose(posteriors.gamma[0].sum(axis=1), 1.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_batched_viterbi_matches_hmmlearn_on_padded_sequences(rng, sparse):
+    model = _random_gaussian_hmm(rng, sparse=sparse)
+    sequences = [model.sample(n, random_state=int(rng.integers(1 << 30)))[0] for n in (40, 17, 33)]
+    lengths = np.array([len(s) for s in sequences])
+    padded = np.zeros((3, lengths.max(), 4))
+    for m, x in enumerate(sequences):
+        padded[m, :len(x)] = _log_emission(model, x)
+    paths = hmm.viterbi_batch(padded, lengths, model.startprob_, model.transmat_)
+    for path, x in zip(paths, sequences):
+        _, expected = model.decode(x, algorithm="viterbi")
+        np.testing.assert_array_equal(path, expected)

@@ -92,12 +92,16 @@ class _Edges:
         """``log(exp(v) @ A)`` row-wise for ``v (M, K)``: each destination is shifted by its own largest
         term, so no reachable term underflows (a per-row shift would lose states whose mass is below
         e⁻⁷⁴⁵ of the row's maximum, although later emissions can make them likely again)."""
-        terms = log_values[:, self.padded_source] + self.padded_weight                 # (M, K, D)
-        peak = terms.max(axis=2)
-        finite = np.isfinite(peak)
-        shift = np.where(finite, peak, 0.0)
+        terms = log_values[:, self.padded_source]                                     # (M, K, D)
+        terms += self.padded_weight
+        # a destination no term reaches keeps a finite shift, so that it comes out as log(0) = −∞
+        peak = np.maximum(terms.max(axis=2), -1e300)
+        terms -= peak[..., None]
+        np.exp(terms, out=terms)
         with np.errstate(divide="ignore"):
-            return np.where(finite, np.log(np.exp(terms - shift[..., None]).sum(axis=2)) + shift, -np.inf)
+            result = np.log(terms.sum(axis=2))
+        result += peak
+        return result
 
 
 def viterbi(log_emission: np.ndarray, init: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, float]:
@@ -119,3 +123,31 @@ def viterbi(log_emission: np.ndarray, init: np.ndarray, trans: np.ndarray) -> tu
     for t in range(horizon - 1, 0, -1):
         path[t - 1] = backpointers[t, path[t]]
     return path, float(delta[path[-1]])
+
+
+def viterbi_batch(log_emission: np.ndarray, lengths: np.ndarray, init: np.ndarray, trans: np.ndarray) -> list[np.ndarray]:
+    """:func:`viterbi` of M padded sequences at once: ``log_emission (M, T, K)``, ``lengths (M,)`` → paths ``[(T_m,)]``.
+
+    The recursion runs over the nonzero transitions only (as :func:`forward_backward`); ties go to the
+    lowest source index, as in :func:`viterbi`.
+    """
+    n_sequences, horizon, n_states = log_emission.shape
+    edges = _Edges(trans)
+    rows = np.arange(n_states)[None, :]
+    delta = log_probabilities(init) + log_emission[:, 0]
+    backpointers = np.zeros((horizon, n_sequences, n_states), dtype=int)
+    deltas = [delta]
+    for t in range(1, horizon):
+        terms = delta[:, edges.padded_source] + edges.padded_weight                     # (M, K, D)
+        best = np.argmax(terms, axis=2)
+        backpointers[t] = edges.padded_source[rows, best]
+        delta = log_emission[:, t] + np.take_along_axis(terms, best[..., None], axis=2)[..., 0]
+        deltas.append(delta)
+    paths = []
+    for m, length in enumerate(np.asarray(lengths)):
+        path = np.empty(length, dtype=int)
+        path[-1] = int(np.argmax(deltas[length - 1][m]))
+        for t in range(length - 1, 0, -1):
+            path[t - 1] = backpointers[t, m, path[t]]
+        paths.append(path)
+    return paths

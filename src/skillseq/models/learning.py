@@ -173,7 +173,7 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         features = sample_features(local_points, feature_scaling)
         labels = kmeans_labels(features, n_components, np.random.default_rng(seed))
         em = fit(labels, np.full(n_components, 1.0 / n_components),
-                 np.full((n_components, n_components), 1.0 / n_components))
+                 np.full((n_components, n_components), 1.0 / n_components), None)
         scores = ()
     elif n_components is not None:
         em = fit(*_chains(lengths, selection.labels, n_branches, n_components))
@@ -182,7 +182,7 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         em, scores = _select_components(fit, lengths, selection.labels, n_branches, len(frames))
     if not em.converged:
         warnings.warn(f"EM stopped after {max_iterations} iterations before converging", LearningWarning, stacklevel=2)
-    sequences = [hmm.viterbi(em.log_emission[m, :length], em.init, em.trans)[0] for m, length in enumerate(lengths)]
+    sequences = hmm.viterbi_batch(em.log_emission, lengths, em.init, em.trans)
     model, sequences = _hsmm_from_sequences(sequences, frames, em.means, em.covariances, lengths, min_duration_std,
                                             skill_name)
     return LearningResult(model=model, log_likelihoods=np.array(em.history), sequences=tuple(sequences),
@@ -209,15 +209,26 @@ class _EM:
     history: list[float]
     converged: bool
     log_emission: np.ndarray
+    groups: _Groups
+
+
+_Groups = "tuple[tuple[np.ndarray, np.ndarray], ...] | None"
+"""Per instance (demonstrations, components): a demonstration may visit only its instance's components
+(None: every demonstration every component)."""
 
 
 def _chains(lengths: np.ndarray, branch_of_demo: np.ndarray, n_branches: int,
-            n_components: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Initial labels ``(N,)``, π and a of one left-right chain per branch (k-bins within branches).
+            n_components: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Groups]:
+    """Initial labels ``(N,)``, π and a of one left-right chain per branch (k-bins within branches), and
+    the groups: each demonstration stays on its instance's chain.
 
     Branch b's chain advances with probability ``min(K_b / T̄_b, 1)`` per step (T̄_b: its mean
     demonstration length) and ends in a component of its own that only its demonstrations' last slices
-    start in; π puts each branch's share of the demonstrations on its first component."""
+    start in; π puts each branch's share of the demonstrations on its first component.
+
+    [decision] A demonstration's instance is kept fixed during EM (its emissions of other instances'
+    components are −∞): the instances are found well separated (docs/model-selection.md), so their
+    posteriors would be 0 or 1 anyway, and the E-step then evaluates K/B instead of K Gaussians per sample."""
     sizes = np.bincount(branch_of_demo, minlength=n_branches)
     allotment = allot_components(sizes, n_components) if n_branches > 1 else np.array([n_components])
     labels = branch_kbins_labels(lengths, branch_of_demo, allotment)
@@ -232,7 +243,10 @@ def _chains(lengths: np.ndarray, branch_of_demo: np.ndarray, n_branches: int,
         trans[chain[-1], chain[-1]] = 1.0
         init[start] = sizes[b] / len(lengths)
         start += size
-    return labels, init, trans
+    offsets = np.concatenate([[0], np.cumsum(allotment)])
+    groups = None if n_branches == 1 else tuple(
+        (np.flatnonzero(branch_of_demo == b), np.arange(offsets[b], offsets[b + 1])) for b in range(n_branches))
+    return labels, init, trans, groups
 
 
 def _select_components(fit: Callable[..., _EM], lengths: np.ndarray, branch_of_demo: np.ndarray, n_branches: int,
@@ -258,12 +272,12 @@ def _select_components(fit: Callable[..., _EM], lengths: np.ndarray, branch_of_d
     best = int(np.argmin([score for _, score in scores]))
     chosen = fits[best]
     if not chosen.converged:
-        chosen = fit(None, chosen.init, chosen.trans, start=chosen)
+        chosen = fit(None, chosen.init, chosen.trans, chosen.groups, start=chosen)
     return chosen, tuple((k, float(round(score, 2))) for k, score in scores)
 
 
 def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labels: np.ndarray | None,
-            init: np.ndarray, trans: np.ndarray, *, regularization: np.ndarray, max_iterations: int, tol: float,
+            init: np.ndarray, trans: np.ndarray, groups: _Groups, *, regularization: np.ndarray, max_iterations: int, tol: float,
             on_iteration: Callable[[int, float], None] | None, iterations: int | None = None,
             start: _EM | None = None) -> _EM:
     """TP-HMM Baum–Welch from hard ``labels (N,)`` and an initial chain (module docstring, step 2), or
@@ -279,7 +293,7 @@ def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labe
     converged = False
     budget = max_iterations - len(history) if iterations is None else iterations
     for iteration in range(len(history), len(history) + max(budget, 1)):
-        log_emission = _padded_emissions(by_frame, means, covariances, offsets)
+        log_emission = _padded_emissions(by_frame, means, covariances, offsets, groups)
         posteriors = hmm.forward_backward(log_emission, lengths, init, trans)
         history.append(float(posteriors.log_likelihood.sum()))
         if on_iteration is not None:
@@ -291,18 +305,33 @@ def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labe
         weights = np.concatenate([posteriors.gamma[m, :length] for m, length in enumerate(lengths)]).T  # (K, N)
         means, covariances = _fit_components(by_frame, weights, (means, covariances), regularization)
     else:
-        log_emission = _padded_emissions(by_frame, means, covariances, offsets)
-    return _EM(means, covariances, init, trans, history, converged, log_emission)
+        log_emission = _padded_emissions(by_frame, means, covariances, offsets, groups)
+    return _EM(means, covariances, init, trans, history, converged, log_emission, groups)
 
 
 def _padded_emissions(by_frame: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                      offsets: np.ndarray) -> np.ndarray:
-    """``log b_k(t)`` summed over frames, padded per demo: ``(M, T_max, K)``."""
-    table = sum(gaussian.log_density_table(by_frame[p], means[:, p], covariances[:, p]) for p in range(len(by_frame)))
+                      offsets: np.ndarray, groups: _Groups = None) -> np.ndarray:
+    """``log b_k(t)`` summed over frames, padded per demo: ``(M, T_max, K)``; −∞ where ``groups`` keeps a
+    demonstration off a component."""
     lengths = np.diff(offsets)
-    padded = np.zeros((len(lengths), lengths.max(), means.shape[0]))
-    for m, (start, length) in enumerate(zip(offsets[:-1], lengths)):
-        padded[m, :length] = table[start:start + length]
+    n_components = means.shape[0]
+    padded = np.zeros((len(lengths), lengths.max(), n_components))
+    if groups is None:
+        groups = ((np.arange(len(lengths)), np.arange(n_components)),)
+    else:
+        allowed = np.zeros((len(lengths), n_components), dtype=bool)
+        for demos, components in groups:
+            allowed[np.ix_(demos, components)] = True
+        demo, component = np.nonzero(~allowed)
+        padded[demo, :, component] = -np.inf
+    for demos, components in groups:
+        rows = np.concatenate([np.arange(offsets[m], offsets[m + 1]) for m in demos])
+        table = sum(gaussian.log_density_table(by_frame[p, rows], means[components, p], covariances[components, p])
+                    for p in range(len(by_frame)))
+        start = 0
+        for m in demos:
+            padded[m][:lengths[m], components] = table[start:start + lengths[m]]
+            start += lengths[m]
     return padded
 
 
