@@ -40,9 +40,11 @@ Decisions (docs/experiment.md has the measurements behind them):
   added: after a learned pick, {p, r, g} still let that noise pull the peg 5–6 mm off the hole (3/6),
   {r, g} did not (6/8; both failures were pegs held 10 mm off the pads' centre).
 * **Instances are not given**: every skill is learned with Table I's K but without its B; the number of
-  instances and the demonstrations of each are found from the demonstrations' end poses
-  (:func:`skillseq.models.model_selection.find_branches`), and each instance gets its own chain of components
-  (``initialization="branches"``). Table I reports the B found next to the paper's.
+  instances is found from the demonstrations' end poses (:func:`skillseq.models.model_selection.find_branches`;
+  Table I reports the B found next to the paper's). Multi-branch skills keep the k-means++ start with
+  ``feature_scaling="block"`` (:func:`skillseq.models.initialization.sample_features`), not the library's
+  default one-chain-per-instance start: with the latter, sequence selection drops a2 (eq. (4) keeps only
+  one of grasp's four starts after translate, not the side grasp's; docs/model-selection.md).
 * **Composition** uses ``transition_weighting="relative"``: the "feasibility" weighting of docs/theory.md §10
   divided by the junction's largest row sum (same plans, no underflow, rows stay sub-stochastic). With the paper's
   softmax a junction into a skill with a single initial component (translate, attach, insert) cannot
@@ -127,8 +129,8 @@ SKILLS: tuple[SkillSpec, ...] = (
 QUICK_DEMONSTRATIONS = {"grasp": 8, "re_orient": 4, "translate": 2, "attach": 2, "drop": 6, "pick": 2, "insert": 2}
 """Demonstrations per skill of a ``quick`` run (two per instance): a smoke test of the pipeline, not the paper."""
 
-LEARNING_OPTIONS = LearningOptions()
-"""Passed to :meth:`Skill.learn` (module docstring): the defaults (B found, branch-aware initialization)."""
+LEARNING_OPTIONS = LearningOptions(initialization="kmeans", feature_scaling="block")
+"""Passed to :meth:`Skill.learn` (module docstring)."""
 
 
 @dataclass(frozen=True)
