@@ -25,7 +25,7 @@ test: $(STAMP)
 	$(BLAS1) $(PY) -m pytest -q
 
 bench: $(STAMP)
-	for b in bench/learning.py bench/planning.py bench/sequencing.py bench/sim.py; do $(BLAS1) $(PY) $$b || exit 1; done
+	for b in bench/learning.py bench/branches.py bench/planning.py bench/sequencing.py bench/sim.py; do $(BLAS1) $(PY) $$b || exit 1; done
 
 # The API reference (HTML, from the docstrings, pdoc) in build/api; fails on any warning.
 docs: $(STAMP)

@@ -26,14 +26,20 @@ def _log_emission(model, x):
     return np.stack([multivariate_normal(m, c).logpdf(x) for m, c in zip(model.means_, model.covars_)], axis=1)
 
 
+def _sampled_padded(model, rng, sizes):
+    """Sequences of the given lengths sampled from ``model``, their lengths and padded log-emissions."""
+    sequences = [model.sample(n, random_state=int(rng.integers(1 << 30)))[0] for n in sizes]
+    lengths = np.array([len(s) for s in sequences])
+    padded = np.zeros((len(sizes), lengths.max(), model.n_components))
+    for m, x in enumerate(sequences):
+        padded[m, :len(x)] = _log_emission(model, x)
+    return sequences, lengths, padded
+
+
 @pytest.mark.parametrize("sparse", [False, True])
 def test_forward_backward_matches_hmmlearn(rng, sparse):
     model = _random_gaussian_hmm(rng, sparse=sparse)
-    sequences = [model.sample(n, random_state=int(rng.integers(1 << 30)))[0] for n in (30, 45, 12)]
-    lengths = np.array([len(s) for s in sequences])
-    padded = np.zeros((3, lengths.max(), 4))
-    for m, x in enumerate(sequences):
-        padded[m, :len(x)] = _log_emission(model, x)
+    sequences, lengths, padded = _sampled_padded(model, rng, (30, 45, 12))
     posteriors = hmm.forward_backward(padded, lengths, model.startprob_, model.transmat_)
     for m, x in enumerate(sequences):
         log_likelihood, gamma = model.score_samples(x)
@@ -72,11 +78,7 @@ def test_forward_backward_survives_unreachable_emissions():
 @pytest.mark.parametrize("sparse", [False, True])
 def test_batched_viterbi_matches_hmmlearn_on_padded_sequences(rng, sparse):
     model = _random_gaussian_hmm(rng, sparse=sparse)
-    sequences = [model.sample(n, random_state=int(rng.integers(1 << 30)))[0] for n in (40, 17, 33)]
-    lengths = np.array([len(s) for s in sequences])
-    padded = np.zeros((3, lengths.max(), 4))
-    for m, x in enumerate(sequences):
-        padded[m, :len(x)] = _log_emission(model, x)
+    sequences, lengths, padded = _sampled_padded(model, rng, (40, 17, 33))
     paths = hmm.viterbi_batch(padded, lengths, model.startprob_, model.transmat_)
     for path, x in zip(paths, sequences):
         _, expected = model.decode(x, algorithm="viterbi")
