@@ -141,3 +141,27 @@ def test_replanning_from_inside_a_segment(grasp):
         plan_components(skill.model, world, state.robot, goal, horizon, current=(skill.model.n_components, 0))
     with pytest.raises(InvalidInput, match="^current: "):
         plan_components(skill.model, world, state.robot, goal, horizon, current=(k, -1))
+
+
+@pytest.mark.parametrize("with_goal, restrict_final", [(True, True), (False, True), (True, False)])
+def test_evaluating_only_the_observable_components_plans_as_the_full_table(with_goal, restrict_final):
+    """plan_components evaluates the global Gaussians of the initial (ξ_1) and final (ξ_T) components only,
+    then those on s*: the result must be the Viterbi of the full emission table of every component."""
+    from skillseq.planning import hsmm_viterbi
+    from skillseq.planning.plan import observation_log_emission
+    from tests import pick_place as pp
+
+    task = ss.Task.compose([pp.grasp_skill(), pp.place_skill()])
+    state = pp.random_situation(np.random.default_rng(31))
+    goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["side"]) if with_goal else None
+    model = task.model
+    world = state.frame_poses(model.frames)
+    plan = plan_components(model, world, state.robot, goal, restrict_final=restrict_final)
+    means, covariances = model.global_gaussians(world)
+    table = observation_log_emission(means, covariances, state.robot, goal, model.mean_length)
+    expected = hsmm_viterbi(table, *model.log_parameters(), model.duration_log_pmf(model.mean_length),
+                            restrict_final=restrict_final)
+    np.testing.assert_array_equal(plan.path, expected.path)
+    assert plan.log_likelihood == pytest.approx(expected.log_likelihood, rel=1e-12)
+    np.testing.assert_allclose(plan.means, means[plan.path], atol=1e-12)
+    np.testing.assert_allclose(plan.covariances, covariances[plan.path], atol=1e-12)

@@ -17,7 +17,9 @@ path with every observation seen (decoding a demonstration).
 
 What does not depend on the observation is prepared once per model and kept while the model lives: the
 edge lists, the duration tables per horizon, the factors' precisions; the global Gaussians of the last
-frame poses are kept too, and only components with a factor in a frame that moved are recomputed.
+frame poses are kept too, and only components with a factor in a frame that moved are recomputed. Before the
+recursion only the components that can emit an observed row are evaluated (initial ones for ξ_1, final ones
+for ξ_T), after it those on s*.
 Replanning from inside a segment (``current=(k, e)``: the robot has spent e steps in component k) starts
 s* in k with the remaining duration ``p_k(e + d) / P(d_k > e)`` (docs/realtime.md).
 """
@@ -101,6 +103,7 @@ class _Prepared:
     poses: np.ndarray | None = None
     means: np.ndarray | None = None
     covariances: np.ndarray | None = None
+    valid: np.ndarray | None = None
 
 
 _PREPARED: weakref.WeakKeyDictionary[TPHSMM, _Prepared] = weakref.WeakKeyDictionary()
@@ -126,23 +129,36 @@ def _duration_table(model: TPHSMM, prepared: _Prepared, horizon: int) -> np.ndar
     return table
 
 
-def model_gaussians(model: TPHSMM, frame_poses: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """:meth:`TPHSMM.global_gaussians` with the last result kept: components none of whose factors' frames
-    moved since the previous call are not recomputed. Returns read-only ``(K, 8)``, ``(K, 7, 7)``."""
+def model_gaussians(model: TPHSMM, frame_poses: Mapping[str, np.ndarray],
+                    components: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`TPHSMM.global_gaussians` of ``components`` (default all), kept between calls: a component is
+    recomputed only when a frame of one of its factors moved since it was computed.
+
+    Returns read-only ``(K, 8)``, ``(K, 7, 7)`` arrays whose rows ``components`` hold the Gaussians at
+    ``frame_poses`` (other rows may be stale or unset).
+    """
     prepared = _prepared(model)
     poses = model.frame_pose_array(frame_poses)
+    n_components = model.n_components
+    means, covariances, valid = prepared.means, prepared.covariances, prepared.valid
     if prepared.poses is None:
-        means, covariances = model.global_gaussians_of(poses)
+        means, covariances = np.zeros((n_components, 8)), np.zeros((n_components, 7, 7))
+        valid = np.zeros(n_components, dtype=bool)
     else:
         moved = np.flatnonzero(np.any(poses != prepared.poses, axis=1))
-        if moved.size == 0:
-            return prepared.means, prepared.covariances
-        affected = np.flatnonzero(np.any(np.isin(model.factor_frames, moved), axis=1))
-        means, covariances = prepared.means.copy(), prepared.covariances.copy()
-        if affected.size:
-            means[affected], covariances[affected] = model.global_gaussians_of(poses, affected)
-    means.flags.writeable = covariances.flags.writeable = False
-    prepared.poses, prepared.means, prepared.covariances = poses, means, covariances
+        if moved.size:
+            valid = valid & ~np.any(np.isin(model.factor_frames, moved), axis=1)
+    wanted = np.ones(n_components, dtype=bool)
+    if components is not None:
+        wanted = np.zeros(n_components, dtype=bool)
+        wanted[np.asarray(components, dtype=np.int64)] = True
+    missing = np.flatnonzero(wanted & ~valid)
+    if missing.size:            # new arrays: those returned before keep their values
+        means, covariances, valid = means.copy(), covariances.copy(), valid.copy()
+        means[missing], covariances[missing] = model.global_gaussians_of(poses, missing)
+        valid[missing] = True
+        means.flags.writeable = covariances.flags.writeable = False
+    prepared.poses, prepared.means, prepared.covariances, prepared.valid = poses, means, covariances, valid
     return means, covariances
 
 
@@ -168,8 +184,17 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
     """
     horizon = model.mean_length if horizon is None else validation.horizon(horizon)
     restrict_final = validation.flag(restrict_final, "restrict_final")
-    means, covariances = model_gaussians(model, frame_poses)
-    rows, values = observed_log_emission(means, covariances, start, goal, horizon)
+    # Only the components an observation can select need their Gaussians before the recursion: ξ_1 is
+    # emitted by the first segment (an initial component, or the entry one), ξ_T by the last (a final
+    # component when restricted); an emission left 0 elsewhere cannot be on any path's observed rows.
+    first = model.initial_components if current is None else np.array([_entry_component(current, model.n_components)])
+    last = np.zeros(0, dtype=np.int64) if goal is None else \
+        model.final_components if restrict_final else np.arange(model.n_components)
+    observed = np.union1d(first, last)
+    means, covariances = model_gaussians(model, frame_poses, observed)
+    rows, selected = observed_log_emission(means[observed], covariances[observed], start, goal, horizon)
+    values = np.zeros((len(rows), model.n_components))
+    values[:, observed] = selected
     prepared = _prepared(model)
     if current is None:
         graph, durations = prepared.graph, _duration_table(model, prepared, horizon)
@@ -189,6 +214,7 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
         path.flags.writeable = False
         segments = [Segment(current[0] if s.component == model.n_components else s.component, s.start, s.stop)
                     for s in segments]
+    means, covariances = model_gaussians(model, frame_poses, np.unique(path))
     return ComponentPlan(path=path, segments=segments, log_likelihood=result.log_likelihood, means=means[path],
                          covariances=covariances[path])
 
