@@ -30,9 +30,9 @@ def smoothstep(u: float) -> float:
 class ScriptedHand:
     """A person's hand on the flange: a spring-damper wrench at the TCP towards a target pose.
 
-    ``guide(start, goal, duration)`` moves the target from ``start`` to ``goal`` (world poses (7,),
-    w-first) along the geodesic with a minimum-jerk profile over ``duration`` seconds of simulated
-    time, then holds it; ``release()`` lets go. Stiffness 400 N/m and 40 Nm/rad, damping 40 N·s/m and
+    ``guide(start, goal, duration, delay)`` holds the target at ``start`` for ``delay`` seconds of simulated
+    time, moves it to ``goal`` (world poses (7,), w-first) along the geodesic with a minimum-jerk profile
+    over ``duration`` seconds, then holds it; ``release()`` lets go. Stiffness 400 N/m and 40 Nm/rad, damping 40 N·s/m and
     3 N·m·s/rad: a firm but human grip (the arm's joint friction leaves millimetres of lag).
     """
 
@@ -46,9 +46,9 @@ class ScriptedHand:
         self._lock = threading.Lock()
         self._path = None
 
-    def guide(self, start: np.ndarray, goal: np.ndarray, duration: float) -> None:
+    def guide(self, start: np.ndarray, goal: np.ndarray, duration: float, delay: float = 0.0) -> None:
         with self._lock:
-            self._path = (np.asarray(start, float), np.asarray(goal, float), float(duration), None)
+            self._path = (np.asarray(start, float), np.asarray(goal, float), float(duration), float(delay), None)
 
     def release(self) -> None:
         with self._lock:
@@ -65,12 +65,12 @@ class ScriptedHand:
         with self._lock:
             if self._path is None:
                 return
-            start, goal, duration, t0 = self._path
+            start, goal, duration, delay, t0 = self._path
             if t0 is None:
                 t0 = sim.data.time
-                self._path = (start, goal, duration, t0)
+                self._path = (start, goal, duration, delay, t0)
         data = sim.data
-        u = smoothstep((data.time - t0) / duration)
+        u = smoothstep((data.time - t0 - delay) / duration)
         target = manifold.exp(start, u * manifold.log(start, goal))
         tcp = self.tcp_pose()
         velocity = np.zeros(6)
@@ -147,8 +147,8 @@ class Server:
         status, value = self.connection.recv()
         return value
 
-    def guide(self, start: np.ndarray, goal: np.ndarray, duration: float) -> None:
-        self._ask("guide", np.asarray(start, float), np.asarray(goal, float), float(duration))
+    def guide(self, start: np.ndarray, goal: np.ndarray, duration: float, delay: float = 0.0) -> None:
+        self._ask("guide", np.asarray(start, float), np.asarray(goal, float), float(duration), float(delay))
 
     def release(self) -> None:
         self._ask("release")

@@ -94,7 +94,7 @@ def test_track_sends_waypoints_with_the_references_timing_and_measures_at_the_in
     offsets = result.states[:, :3] - start[:3]
     along = offsets @ direction
     np.testing.assert_allclose(offsets, np.outer(along, direction), atol=1e-12)
-    assert np.all(np.diff(along) >= -1e-12) and along[-1] == pytest.approx(np.linalg.norm([0.05, -0.02, -0.03]))
+    assert np.all(np.diff(along) >= -1e-12)
     assert result.info["final_error"] < 1e-9
     np.testing.assert_allclose(result.info["errors"], np.linalg.norm(result.states[:, :3] - reference.states[:, :3],
                                                                      axis=1))

@@ -32,7 +32,7 @@ pytestmark = pytest.mark.franka
 
 #: The demonstrated goal: the TCP 6 cm above the target's origin, pointing down (180° about the target's x).
 GOAL_IN_TARGET = np.array([0.0, 0.0, 0.06, 0.0, 1.0, 0.0, 0.0])
-GUIDE_SECONDS, RECORD_SECONDS = 2.0, 2.6
+GUIDE_DELAY, GUIDE_SECONDS, RECORD_SECONDS = 0.3, 2.0, 2.6     # the hand waits until the recording runs
 POSITION_TOLERANCE, ORIENTATION_TOLERANCE = 0.005, np.deg2rad(3.0)
 
 
@@ -76,8 +76,13 @@ def test_cli_record_writes_a_demos_file(server, tmp_path):
     demos = load_demonstrations(tmp_path / "reach.demos")
     assert len(demos) == 1 and demos[0].n_samples == 51 and demos[0].label == "cli"
     np.testing.assert_allclose(demos[0].objects["target"][0], pose)
-    np.testing.assert_allclose(demos[0].robot[0, :3], start[:3], atol=0.003)
-    assert np.linalg.norm(demos[0].robot[-1, :3] - demos[0].robot[0, :3]) > 0.03     # the arm was guided
+    # the hand started before the recording (connecting takes a moment) and finished its 0.8 s path within it:
+    # every sample lies on the hand's 7 cm path and the last one at its end (friction leaves millimetres)
+    positions = demos[0].robot[:, :3]
+    direction = (goal[:3] - start[:3]) / np.linalg.norm(goal[:3] - start[:3])
+    along = (positions - start[:3]) @ direction
+    assert np.max(np.linalg.norm(positions - start[:3] - np.outer(along, direction), axis=1)) < 0.01
+    assert np.linalg.norm(positions[-1] - goal[:3]) < 0.015
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +102,7 @@ def recordings(cell):
         env.move_to(home)
         targets.pose = target_pose(x, y, yaw)
         goal = frames.compose(targets.pose, GOAL_IN_TARGET)
-        server.guide(home[:7], goal, GUIDE_SECONDS)
+        server.guide(home[:7], goal, GUIDE_SECONDS, GUIDE_DELAY)
         try:
             demos.append(record_demonstration(env, RECORD_SECONDS, rate=50.0, label="reach"))
         finally:

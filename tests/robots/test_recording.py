@@ -57,7 +57,7 @@ def test_samples_lie_on_the_robot_clocks_grid():
         demo = record_demonstration(arm, 0.2, rate=50.0, guiding="zero_torque", label="slide")
         assert demo.n_samples == 11 and demo.dt == pytest.approx(0.02) and demo.label == "slide"
         # the TCP moves linearly in robot time, so the grid samples advance by SPEED·dt (up to the few ms the test
-        # process may be descheduled between reading the clock and observing; unresampled 30 ms samples would be
+        # process may be descheduled between reading the clock and observing; unresampled late samples would be
         # 1 mm off)
         np.testing.assert_allclose(np.diff(demo.robot[:, 0]), SPEED * 0.02, atol=3e-4)
         np.testing.assert_allclose(demo.robot[:, 3:7], np.repeat([[0.0, 1.0, 0.0, 0.0]], 11, axis=0), atol=1e-12)
@@ -81,11 +81,14 @@ def test_pose_source_changing_its_objects_is_refused_and_guiding_ends():
     assert arm.exited == 1
 
 
-def test_far_too_slow_observation_is_reported():
-    arm = Arm(observe_seconds=0.1)
-    with pytest.raises(RobotError, match=r"\d+ ms between samples 0 and 1 \(period 10 ms\)"):
+def test_too_slow_observation_is_reported():
+    arm = Arm(observe_seconds=0.05)                 # five periods per observation at 100 Hz
+    with pytest.raises(RobotError, match=r"sampled only \d+ of 51 instants \(period 10 ms\)"):
         record_demonstration(arm, 0.5, rate=100.0)
     assert arm.exited == 1
+    arm = Arm(observe_seconds=0.6)                  # a stall longer than MAX_GAP
+    with pytest.raises(RobotError, match=r"\d+ ms between samples 0 and 1 \(at most 500 ms\)"):
+        record_demonstration(arm, 2.0, rate=50.0)
 
 
 @pytest.mark.parametrize("duration, rate, field", [(0.0, 50.0, "duration"), (1.0, 0.0, "rate"),

@@ -33,8 +33,13 @@ from skillseq.state import State
 #: Seconds slept between two looks at the robot clock while waiting for the next sample instant.
 POLL_INTERVAL = 0.001
 
-#: Periods two consecutive samples may be apart before recording gives up (observe() far too slow).
-MAX_GAP_PERIODS = 5
+#: Seconds two consecutive samples may be apart (a stalled recording process or pose source) before
+#: recording gives up: the guided motion in between would be lost, not just interpolated.
+MAX_GAP = 0.5
+
+#: Fraction of the grid instants that must have been sampled on time-ish (the rest are interpolated); fewer
+#: means observe() is slower than the sampling period.
+MIN_SAMPLED_FRACTION = 0.25
 
 
 @runtime_checkable
@@ -78,8 +83,9 @@ def record_demonstration(env: Recordable, duration: float, *, rate: float = 50.0
         A :class:`Demonstration` with ``robot (T, 8)`` and ``objects {name: (T, 7)}`` in the world frame.
     Raises:
         InvalidInput: bad duration or rate, or a pose source that changes its set of objects mid-recording.
-        RobotError: two consecutive samples more than :data:`MAX_GAP_PERIODS` periods apart (observe() far too
-            slow for the rate), or what the robot raised while guiding.
+        RobotError: two consecutive samples more than :data:`MAX_GAP` s apart, fewer samples taken than
+            :data:`MIN_SAMPLED_FRACTION` of the instants (observe() slower than the period), or what the robot
+            raised while guiding.
     """
     if not (np.isfinite(rate) and rate > 0):
         raise InvalidInput(f"rate: must be a positive number of samples per second, got {rate!r}")
@@ -102,10 +108,10 @@ def record_demonstration(env: Recordable, duration: float, *, rate: float = 50.0
                 raise InvalidInput(f"record_demonstration: sample {len(states)} has objects {sorted(state.objects)} "
                                    f"but sample 0 had {sorted(states[0].objects)}; the pose source must report the "
                                    f"same objects throughout a demonstration")
-            if times and now - times[-1] > MAX_GAP_PERIODS * dt:
+            if times and now - times[-1] > MAX_GAP:
                 raise RobotError(f"record_demonstration: {(now - times[-1]) * 1000:.0f} ms between samples "
-                                 f"{len(states) - 1} and {len(states)} (period {dt * 1000:.0f} ms); observe() is too "
-                                 f"slow for rate={rate:g} Hz — lower the rate or speed up the pose source")
+                                 f"{len(states) - 1} and {len(states)} (at most {MAX_GAP * 1000:.0f} ms); the "
+                                 f"recording or the pose source stalled")
             times.append(now)
             states.append(state)
             reached = int(np.floor((now - times[0]) / dt + 1e-9))
@@ -116,6 +122,10 @@ def record_demonstration(env: Recordable, duration: float, *, rate: float = 50.0
     if n < 2:
         raise InvalidInput(f"record_demonstration: only {n} sample recorded; record for longer than one "
                            f"period ({dt:g} s)")
+    if len(states) < MIN_SAMPLED_FRACTION * n:
+        raise RobotError(f"record_demonstration: sampled only {len(states)} of {n} instants (period "
+                         f"{dt * 1000:.0f} ms); observe() is too slow for rate={rate:g} Hz — lower the rate or "
+                         f"speed up the pose source")
     grid = times[0] + dt * np.arange(n)
     robot = _resample(np.array(times), np.stack([state.robot for state in states]), grid)
     objects = {name: _resample(np.array(times), np.stack([state.objects[name] for state in states]), grid)
