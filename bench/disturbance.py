@@ -7,7 +7,8 @@ demo), the skill is planned to the final component of the instance and executed 
 with ``replan=None`` (Alg. 2: the world is observed before the skill only) and with
 ``replan=ReplanOptions(hz)``. After ``PUSH_AT`` of the planned duration — the robot still approaching — the
 object is moved by 3–5 cm in a random horizontal direction (a scripted push: its pose is set, its velocity
-zeroed). Success is the skill's predicate (grasped and lifted). The perception noise is the cell's default
+zeroed). Success is the skill's predicate (grasped and lifted, the arm touching nothing else and no joint at
+its limit during the skill). The perception noise is the cell's default
 (1 cm, 3°) unless ``--noise 0``.
 
 Run: ``python bench/disturbance.py REPORT [--trials 20] [--hz 10] [--noise 0.01] [--video DIR]`` with a
@@ -78,12 +79,13 @@ def trial(skill: Skill, name: str, obj: str, instance: str, final: int, seed: in
         recorder = VideoRecorder(env.cell, fps=12, width=320, height=240, shadows=False)
     env.hook = Pusher(env.cell, obj, offset, env.cell.time + PUSH_AT * horizon * skill.dt,
                       then=None if recorder is None else recorder.callback)
+    started_at = env.cell.time
     try:
         result = execute(task, env, goal=goal, replan=replan)
     except Exception as exc:                      # a planner or controller error counts as a failure
         return {"success": False, "reason": f"{type(exc).__name__}: {exc}", "latencies": [], "push": size}
     env.track(np.repeat(env.cell.robot_state()[None], 2, axis=0), settle=SETTLE)
-    verdict = skill_succeeded(env.cell, name, instance, start_objects)
+    verdict = skill_succeeded(env.cell, name, instance, start_objects, started_at)
     if recorder is not None:
         recorder.hold(0.5)
         recorder.save(video)
