@@ -77,7 +77,9 @@ def make_seed_files(folder: Path) -> dict[str, Path]:
     from skillseq import synthetic
 
     demos = synthetic.approach_demonstrations(3, seed=0, n_samples=40)
-    skill = ss.Skill.learn("approach", demos, ["cap"], 4, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a small K-for-the-data warning: the seed file only needs to be valid
+        skill = ss.Skill.learn("approach", demos, ["cap"], 4, seed=0)
     task = ss.Task.compose([skill, skill])
     return {"demos": ss.save_demonstrations(folder / "seed.demos", demos),
             "skill": skill.save(folder / "seed.skill"), "task": task.save(folder / "seed.task")}
@@ -504,9 +506,11 @@ def check_demos(demos, path: Path) -> None:
 # the child process
 
 
-def worker(format_name: str, memory_gib: float, cpu_seconds: int, warm_up: Path | None = None) -> None:
-    """Read file paths from stdin, load and judge each, answer one JSON line per file. ``warm_up``: a valid
-    file judged first and not reported, so that one-time costs (compiling kernels) are not one file's time."""
+def worker(format_name: str, memory_gib: float, cpu_seconds: int, cases: Path, start: int,
+           warm_up: Path | None = None) -> None:
+    """Load and judge the files listed in ``cases`` from line ``start`` on, answering one JSON line per file
+    on stdout. ``warm_up``: a valid file judged first and not reported, so that one-time costs (compiling
+    kernels) are not one file's time."""
     limit = int(memory_gib * 2**30)
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     resource.setrlimit(resource.RLIMIT_CPU, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
@@ -553,8 +557,8 @@ def worker(format_name: str, memory_gib: float, cpu_seconds: int, warm_up: Path 
 
     if warm_up is not None:
         judge(warm_up, 600)  # compiling the kernels once
-    for line in sys.stdin:
-        print(json.dumps(judge(Path(line.strip()))), flush=True)
+    for line in cases.read_text().splitlines()[start:]:
+        print(json.dumps(judge(Path(line))), flush=True)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -579,15 +583,14 @@ def run_format(format_name: str, seed_path: Path, count: int, seed: int, folder:
     slowest, peak, position = 0.0, 0, 0
     script = Path(__file__).resolve()
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    listing = folder / f"cases-{format_name}.txt"
+    listing.write_text("".join(f"{path}\n" for _, path in cases))
     while position < len(cases):
+        # the child reads the list itself: a pipe in both directions could fill up and block both sides
         child = subprocess.Popen([sys.executable, str(script), "--worker", format_name, "--memory", str(memory_gib),
-                                  "--cpu", str(int(timeout) + 1), "--warm-up", str(seed_path)],
-                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
-        try:
-            child.stdin.write("".join(f"{path}\n" for _, path in cases[position:]).encode())
-            child.stdin.close()
-        except BrokenPipeError:
-            pass
+                                  "--cpu", str(int(timeout) + 1), "--warm-up", str(seed_path), "--cases", str(listing),
+                                  "--start", str(position)],
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
         lines, first = _Lines(child.stdout.fileno()), True
         while position < len(cases):
             # the first answer also waits for the child's imports
@@ -675,9 +678,11 @@ def main() -> None:
     parser.add_argument("--formats", nargs="+", choices=FORMATS, default=list(FORMATS))
     parser.add_argument("--worker", choices=FORMATS, help=argparse.SUPPRESS)
     parser.add_argument("--warm-up", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--cases", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--start", type=int, default=0, help=argparse.SUPPRESS)
     arguments = parser.parse_args()
     if arguments.worker:
-        worker(arguments.worker, arguments.memory, arguments.cpu, arguments.warm_up)
+        worker(arguments.worker, arguments.memory, arguments.cpu, arguments.cases, arguments.start, arguments.warm_up)
         return
     start = time.perf_counter()
     rows = run(arguments.count, arguments.seed, arguments.timeout, arguments.memory, arguments.formats,
