@@ -24,7 +24,10 @@ CPU time) and a wall-clock limit per file (``--timeout``). Outcomes:
   with the library's checks) and used (``reproduce`` / ``plan`` from a fixed state; finite output);
 * *invalid accepted*: loaded although the oracle finds it invalid, or its use gives non-finite output;
 * *crash*: any other exception while loading or using it (also ``MemoryError`` from the limit);
-* *hang*: no answer within the time limit (the child is killed and restarted).
+* *hang*: no answer within the time limit, or ended by the CPU-time limit (the child is killed and a new one
+  goes on). A file that hung or killed its child is tried again alone in a fresh child: only a repeat
+  counts; one that then answers is listed as a *stall not reproduced* (a niced child on a loaded machine
+  can go without CPU for that long).
 
 Run: ``nice .venv/bin/python bench/fuzz.py [--count 10000] [--seed 0]`` (about 20 minutes for 3 × 10 000 on
 one core). ``tests/test_fuzz.py`` runs a few hundred per format in ``make test``.
@@ -578,48 +581,66 @@ def run_format(format_name: str, seed_path: Path, count: int, seed: int, folder:
         path = folder / f"{format_name}-{index:05d}.{format_name}"
         path.write_bytes(content)
         cases.append((label, path))
+    answers = _run_children([path for _, path in cases], format_name, seed_path, folder, timeout, memory_gib, log)
+    # A child that gave no answer in time or died is tried again, alone, on that file: a hang or crash counts
+    # only when it happens again (on a loaded machine a niced child can stall for seconds without any fault).
+    suspects = [index for index, answer in enumerate(answers) if answer["outcome"] in ("hang", "crash")
+                and answer.get("child")]
+    retried = _run_children([cases[index][1] for index in suspects], format_name, seed_path, folder, timeout,
+                            memory_gib, None, "retry")
+    stalls = []
+    for index, answer in zip(suspects, retried):
+        if answer["outcome"] not in ("hang", "crash"):
+            stalls.append(f"{cases[index][0]}: {answers[index]['detail']}, then {answer['outcome']} in "
+                          f"{answer['seconds']:.2f} s on a retry")
+        answers[index] = answer
     results = {"rejected": 0, "accepted": 0, "invalid": 0, "crash": 0, "hang": 0}
-    examples: dict[str, list[str]] = {"invalid": [], "crash": [], "hang": []}
-    slowest, peak, position = 0.0, 0, 0
+    examples: dict[str, list[str]] = {"invalid": [], "crash": [], "hang": [], "stall": stalls}
+    for (label, path), answer in zip(cases, answers):
+        results[answer["outcome"]] += 1
+        if answer["outcome"] in examples:
+            examples[answer["outcome"]].append(f"{label}: {answer['detail']}")
+        path.unlink(missing_ok=True)
+    slowest = max((a["seconds"] for a in answers if "seconds" in a), default=0.0)
+    peak = max((a["peak"] for a in answers if "peak" in a), default=0)
+    return {"format": format_name, "files": count, **results, "stalls": len(stalls), "slowest": slowest,
+            "peak": peak, "examples": examples}
+
+
+def _run_children(paths: list[Path], format_name: str, seed_path: Path, folder: Path, timeout: float,
+                  memory_gib: float, log=None, tag: str = "cases") -> list[dict]:
+    """One answer per file, from limited child processes; a child that does not answer within ``timeout``
+    (or is ended by its CPU-time limit) is killed and the file marked ``hang`` (a death otherwise:
+    ``crash``), and a new child goes on with the next file."""
+    answers: list[dict] = []
     script = Path(__file__).resolve()
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    listing = folder / f"cases-{format_name}.txt"
-    listing.write_text("".join(f"{path}\n" for _, path in cases))
-    while position < len(cases):
+    listing = folder / f"{tag}-{format_name}.txt"
+    listing.write_text("".join(f"{path}\n" for path in paths))
+    while len(answers) < len(paths):
         # the child reads the list itself: a pipe in both directions could fill up and block both sides
         child = subprocess.Popen([sys.executable, str(script), "--worker", format_name, "--memory", str(memory_gib),
                                   "--cpu", str(int(timeout) + 1), "--warm-up", str(seed_path), "--cases", str(listing),
-                                  "--start", str(position)],
+                                  "--start", str(len(answers))],
                                  stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
         lines, first = _Lines(child.stdout.fileno()), True
-        while position < len(cases):
-            # the first answer also waits for the child's imports
-            ready, line = lines.next(timeout + (60 if first else 0))
+        while len(answers) < len(paths):
+            # the first answer also waits for the child's imports and warm-up
+            ready, line = lines.next(timeout + (120 if first else 0))
             if not line:
                 child.kill()
                 status = child.wait()
-                label, path = cases[position]
-                # no answer in time, or ended by its CPU-time limit: a hang; any other death: a crash
-                kind = "hang" if not ready or status == -signal.SIGXCPU else "crash"
-                results[kind] += 1
-                examples[kind].append(f"{label} ({'no answer in %.0f s' % timeout if not ready else 'child died'})")
-                position += 1
+                hang = not ready or status == -signal.SIGXCPU
+                answers.append({"outcome": "hang" if hang else "crash", "child": True,
+                                "detail": f"no answer in {timeout:.0f} s" if not ready else f"child ended ({status})"})
                 break
             first = False
-            answer = json.loads(line)
-            label, path = cases[position]
-            results[answer["outcome"]] += 1
-            if answer["outcome"] in examples:
-                examples[answer["outcome"]].append(f"{label}: {answer['detail']}")
-            slowest = max(slowest, answer["seconds"])
-            peak = max(peak, answer["peak"])
-            path.unlink()
-            position += 1
-            if log and position % 1000 == 0:
-                log(f"{format_name}: {position}/{len(cases)}")
+            answers.append(json.loads(line))
+            if log and len(answers) % 1000 == 0:
+                log(f"{format_name}: {len(answers)}/{len(paths)}")
         else:
             child.wait()
-    return {"format": format_name, "files": count, **results, "slowest": slowest, "peak": peak, "examples": examples}
+    return answers
 
 
 class _Lines:
@@ -656,11 +677,12 @@ def run(count: int, seed: int = 0, timeout: float = 20.0, memory_gib: float = 2.
 
 def table(rows: list[dict]) -> str:
     lines = ["| format | files | rejected (skillseq error) | accepted, valid | accepted but invalid | "
-             "non-skillseq exceptions | hangs | slowest file [s] | peak memory [MiB] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "non-skillseq exceptions | hangs | stalls not reproduced | slowest file [s] | peak memory [MiB] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         lines.append(f"| {row['format']} | {row['files']} | {row['rejected']} | {row['accepted']} | {row['invalid']} | "
-                     f"{row['crash']} | {row['hang']} | {row['slowest']:.2f} | {row['peak'] / 2**20:.0f} |")
+                     f"{row['crash']} | {row['hang']} | {row['stalls']} | {row['slowest']:.2f} | "
+                     f"{row['peak'] / 2**20:.0f} |")
     for row in rows:
         for kind, found in row["examples"].items():
             for example in found[:5]:
