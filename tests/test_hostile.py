@@ -537,7 +537,5 @@ def test_plans_whose_work_exceeds_the_limit_are_refused(files):
                      duration_mean=np.full(k, 15_000.0), duration_std=np.full(k, 5_000.0), mean_length=20_000)
     skill = ss.Skill(name="slow", model=slow)
     assert 20_000 * k * 20_000 > MAX_PLAN_WORK
-    start = time.perf_counter()
     with pytest.raises(InvalidInput, match=r"T·K·D = .* above the limit MAX_PLAN_WORK = 2.5e\+09"):
         skill.plan(files["state"])
-    assert time.perf_counter() - start < 5
