@@ -203,12 +203,9 @@ def positive_integer(value: object, name: str, what: str = "") -> int:
 def integer(value: object, name: str, low: int | None = None, high: int | None = None,
             error: type[InvalidInput] = InvalidInput) -> int:
     """``value`` as a Python int in ``low..high`` (inclusive); bools, floats and strings are refused."""
-    if isinstance(value, (bool, np.bool_)):
-        raise error(f"{name}: expected an integer, got the bool {value!r}")
-    try:
-        number = operator.index(value)
-    except TypeError:
-        raise error(f"{name}: expected an integer, got {_shown(value)}") from None
+    number = _index(value)
+    if number is None:
+        raise error(f"{name}: expected an integer, got {_shown(value)}")
     if (low is not None and number < low) or (high is not None and number > high):
         bounds = f"in {low}..{high}" if low is not None and high is not None else (
             f">= {low}" if low is not None else f"<= {high}")
@@ -272,15 +269,10 @@ def flag(value: object, name: str, error: type[InvalidInput] = InvalidInput) -> 
 
 def horizon(value: object, name: str = "horizon", error: type[InvalidInput] = InvalidInput) -> int:
     """A number of time steps in ``1..MAX_HORIZON``; the error names the limit."""
-    wanted = f"{name}: expected a positive integer number of time steps, at most MAX_HORIZON = {MAX_HORIZON}"
-    if isinstance(value, (bool, np.bool_)):
-        raise error(f"{wanted}; got {value!r}")
-    try:
-        steps = operator.index(value)
-    except TypeError:
-        raise error(f"{wanted}; got {_shown(value)}") from None
-    if not 1 <= steps <= MAX_HORIZON:
-        raise error(f"{wanted}; got {steps}")
+    steps = _index(value)
+    if steps is None or not 1 <= steps <= MAX_HORIZON:
+        raise error(f"{name}: expected a positive integer number of time steps, at most MAX_HORIZON = "
+                    f"{MAX_HORIZON}; got {_shown(value) if steps is None else steps}")
     return steps
 
 
@@ -307,6 +299,16 @@ def real_array(value: object, name: str, shape: tuple[int | None, ...], error: t
     if kinds == "iu":
         return array.astype(np.int64)
     return array.astype(np.float64)
+
+
+def _index(value: object) -> int | None:
+    """``value`` as a Python int if it is an integer (Python's or numpy's, not a bool), else None."""
+    if isinstance(value, (bool, np.bool_)):
+        return None
+    try:
+        return operator.index(value)
+    except TypeError:
+        return None
 
 
 def _shown(value: object) -> str:
