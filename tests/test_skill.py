@@ -148,9 +148,8 @@ def _dtw_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def test_baxter_leave_one_out_reproduction():
     """Learn on seven real demonstrations, reproduce the eighth from its first state to its last.
 
-    Measured (K = 12, seed 0): mean over folds of the DTW-aligned error 5.6 cm / 0.34 rad, index-aligned
-    10.9 cm (the demonstrations differ from one another by 13.5 cm / 0.69 rad index-aligned); closest
-    approach to the valve handle 9 mm.
+    The measured figures (K = 8 and 12, seed 0) are in docs/decisions.md ("Reaching the given goal"); the
+    demonstrations differ from one another by 13.5 cm / 0.69 rad index-aligned.
     """
     demos = baxter_demonstrations()
     aligned_position, aligned_rotation, indexed_position, valve_miss = [], [], [], []

@@ -44,7 +44,7 @@ from skillseq.geometry import frames as frame_ops
 from skillseq.geometry import manifold
 from skillseq.planning import lqt
 from skillseq.planning.lqt import TrackingOptions
-from skillseq.planning.plan import model_gaussians
+from skillseq.planning.plan import GoalConditioning, condition_end_on_goal, goal_conditioning, model_gaussians
 from skillseq.skill import Skill
 from skillseq.state import State
 from skillseq.task import Plan, SkillSegment, Task
@@ -213,7 +213,8 @@ class ExecutionResult:
 
 def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, horizon: int | None = None,
             reobserve: bool = True, replan_threshold: float | None = None, restrict_final: bool = True,
-            tracking: TrackingOptions = TrackingOptions(), replan: ReplanOptions | None = None) -> ExecutionResult:
+            tracking: TrackingOptions = TrackingOptions(), replan: ReplanOptions | None = None,
+            condition_on_goal: bool | GoalConditioning = True) -> ExecutionResult:
     """Run Alg. 2: plan once over the composed model, then per skill re-observe, re-evaluate, track (docs/theory.md §14).
 
     Args:
@@ -233,6 +234,9 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         replan: :class:`ReplanOptions` for closed-loop execution (re-observe and re-plan while a skill
             runs; ``env.track`` must accept ``until``). None (default): re-observe between skills only, the
             paper's Alg. 2.
+        condition_on_goal: with a goal, the last skill's reference ends at it (True, default, or the
+            :class:`~skillseq.planning.plan.GoalConditioning` options; applied to the Gaussians the last skill
+            tracks, also when re-observed); False keeps the paper's behaviour.
     Returns:
         :class:`ExecutionResult`.
     Raises:
@@ -245,10 +249,13 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
     if replan is not None and (not isinstance(replan, ReplanOptions) or not reobserve):
         raise InvalidInput(f"replan: expected a skillseq.execution.ReplanOptions with reobserve=True, got "
                            f"{type(replan).__name__} with reobserve={reobserve}")
+    conditioning = goal_conditioning(condition_on_goal)
     clock = time.perf_counter()
     state = env.observe()
     observed_at = time.perf_counter()
-    plan = task.plan(state, goal, horizon, restrict_final)
+    # The plans stay the paper's; the last skill's Gaussians are conditioned on the goal below, after the
+    # goal has been carried along with what re-observation moved.
+    plan = task.plan(state, goal, horizon, restrict_final, condition_on_goal=False)
     if len(plan.segments) < len(task.skills):
         raise InfeasibleHorizon(f"execute: the plan ends inside skill '{plan.segments[-1].skill}' (position "
                                 f"{len(plan.segments) - 1} of {len(task.skills)}) because restrict_final=False let s* "
@@ -267,21 +274,29 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         step_timings["observe"] = time.perf_counter() - tic
         segment = _segment(current, offset, position)
         replanned, deviation = False, None
+        conditioned = goal is not None and conditioning.enabled and position == len(task.skills) - 1
+        target = goal
         tic = time.perf_counter()
         if reobserve:
             means, covariances = _own_gaussians(skill, state, segment)
             deviation = _deviation(means, current, segment)
             if replan_threshold is not None and position > 0 and deviation > replan_threshold:
                 remaining = sum(s.n_steps for s in current.segments[position - offset:])
-                current = task.suffix(position).plan(state, goal, remaining, restrict_final)
+                current = task.suffix(position).plan(state, goal, remaining, restrict_final, condition_on_goal=False)
                 offset, replanned = position, True
                 replans.append(current)
                 segment = _segment(current, offset, position)
                 means, covariances = _own_gaussians(skill, state, segment)
+            if conditioned:
+                target = carried_goal(goal, plan.means[-1], means[-1])
+                means, covariances = condition_end_on_goal(means, covariances, segment.original, target, conditioning)
             start = state.robot
         else:
             means = current.means[segment.start:segment.stop]
             covariances = current.covariances[segment.start:segment.stop]
+            if conditioned:
+                means, covariances = condition_end_on_goal(means, covariances, current.path[segment.start:segment.stop],
+                                                           goal, conditioning)
             start = believed
         step_timings["gaussians"] = time.perf_counter() - tic
 
@@ -299,7 +314,8 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
             reached = _reached(env, result, reference.states.shape[0], skill.name)
             followed, tracked_means, tracked_covariances = reference, means, covariances
         else:
-            loop = _ClosedLoop(task, env, position, skill, state, goal, restrict_final, tracking, replan, suffixes)
+            loop = _ClosedLoop(task, env, position, skill, state, target, restrict_final, tracking, replan, suffixes,
+                               conditioning)
             followed, result, tracked_means, tracked_covariances, cycles, replanned_plan = loop.run(
                 reference, segment, means, covariances, _later_steps(current, offset, position))
             reached = result.states
@@ -334,9 +350,21 @@ def _later_steps(plan: Plan, offset: int, position: int) -> int:
     return sum(s.n_steps for s in plan.segments[position - offset + 1:])
 
 
+def carried_goal(goal: np.ndarray, predicted: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """The goal ``(8,)`` moved with the last component: ``f_O(f_P⁻¹(goal))`` for the planned ``predicted`` and the
+    re-observed ``observed`` means ``(8,)`` of the last skill's final component (poses, docs/theory.md §4).
+
+    A goal is given for the scene that was planned; when re-observation finds the objects of the last skill
+    elsewhere (the plate was moved), the goal keeps its pose relative to that component, so that the skill
+    adapts as Alg. 2 intends instead of returning to where the object was. Unchanged if nothing moved."""
+    local = frame_ops.to_local(predicted[:7], goal)
+    return frame_ops.to_world(observed[:7], local)
+
+
 def replan_cycle(suffix: Task, frames: State, robot: np.ndarray, goal: np.ndarray | None, horizon: int,
                  current: tuple[int, int], reference: Reference, sample: int, restrict_final: bool = True,
-                 tracking: TrackingOptions = TrackingOptions()) -> tuple[Plan, np.ndarray, np.ndarray, lqt.LQTResult]:
+                 tracking: TrackingOptions = TrackingOptions(), condition_on_goal: bool | GoalConditioning = True
+                 ) -> tuple[Plan, np.ndarray, np.ndarray, lqt.LQTResult]:
     """One replanning cycle inside the first skill of ``suffix`` (what closed-loop execution does at every
     re-observation; ``bench/realtime.py`` times it).
 
@@ -349,14 +377,19 @@ def replan_cycle(suffix: Task, frames: State, robot: np.ndarray, goal: np.ndarra
        jump in position or velocity. (Starting from the measured robot state instead would drop the
        controller's tracking lag at every cycle, and the lags add up: the robot falls behind the plan.)
 
+    With a goal and ``condition_on_goal``, the last skill's Gaussians end at the goal (as in :func:`execute`).
+
     Returns:
         the plan, the means ``(n, 8)`` and covariances ``(n, 7, 7)`` tracked, and the LQT solution.
     """
-    plan = suffix.replan(frames, robot, goal, horizon, current, restrict_final)
+    conditioning = goal_conditioning(condition_on_goal)
+    plan = suffix.replan(frames, robot, goal, horizon, current, restrict_final, conditioning)
     rest = plan.segments[0]
     skill = suffix.skills[0]
     all_means, all_covariances = model_gaussians(skill.model, frames.frame_poses(skill.frames))
     means, covariances = all_means[rest.original], all_covariances[rest.original]
+    if goal is not None and conditioning.enabled and len(suffix.skills) == 1:
+        means, covariances = condition_end_on_goal(means, covariances, rest.original, goal, conditioning)
     warm = reference.states[sample:]
     warm = warm[np.minimum(np.arange(rest.n_steps), len(warm) - 1)]
     solution = lqt.track(means, covariances, reference.states[sample], reference.velocities[sample], dt=reference.dt,
@@ -369,8 +402,9 @@ class _ClosedLoop:
 
     def __init__(self, task: Task, env: Environment, position: int, skill: Skill, state: State,
                  goal: np.ndarray | None, restrict_final: bool, tracking: TrackingOptions, options: ReplanOptions,
-                 suffixes: dict[int, Task]) -> None:
+                 suffixes: dict[int, Task], conditioning: GoalConditioning) -> None:
         self.task, self.env, self.position, self.skill = task, env, position, skill
+        self.conditioning = conditioning
         self.goal, self.restrict_final, self.tracking, self.options = goal, restrict_final, tracking, options
         if position not in suffixes:
             suffixes[position] = task.suffix(position)
@@ -414,7 +448,7 @@ class _ClosedLoop:
             horizon = (n_samples - count) + later
             plan, means, covariances, solution = replan_cycle(
                 self.suffix, frames, observed.robot, self.goal, horizon, (component, elapsed), reference, count,
-                self.restrict_final, self.tracking)
+                self.restrict_final, self.tracking, self.conditioning)
             rest = plan.segments[0]
             new = Reference(states=solution.states, velocities=solution.velocities, dt=reference.dt,
                             skill=reference.skill, position=reference.position)

@@ -25,7 +25,7 @@ from skillseq.models.learning import LearningOptions, LearningResult, learn_tphs
 from skillseq.models.tphsmm import TPHSMM, model_from_record, model_to_record
 from skillseq.planning import lqt
 from skillseq.planning.lqt import TrackingOptions
-from skillseq.planning.plan import ComponentPlan, decode_components, plan_components
+from skillseq.planning.plan import ComponentPlan, GoalConditioning, decode_components, plan_components
 from skillseq.planning.viterbi import Segment
 from skillseq.state import RESERVED_FRAMES, State, as_state
 
@@ -224,7 +224,7 @@ class Skill(archive.Archived):
                 f"{len(model.initial_components)} initial / {len(model.final_components)} final components)")
 
     def plan(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
-             restrict_final: bool = True) -> ComponentPlan:
+             restrict_final: bool = True, condition_on_goal: bool | GoalConditioning = True) -> ComponentPlan:
         """s* from ``state`` to ``goal`` (paper §V-A.1; :func:`skillseq.planning.plan.plan_components`).
 
         Args:
@@ -233,18 +233,23 @@ class Skill(archive.Archived):
                 in the most likely final component.
             horizon: number of steps T (default: the mean demonstration length T̄).
             restrict_final: end s* in a final component.
+            condition_on_goal: with a goal, end the planned Gaussians at it (True, default; or the
+                :class:`~skillseq.planning.plan.GoalConditioning` options); False keeps the paper's plan,
+                which uses the goal only to choose s*.
         """
         state = as_state(state)
-        return plan_components(self.model, state.frame_poses(self.frames), state.robot, goal, horizon, restrict_final)
+        return plan_components(self.model, state.frame_poses(self.frames), state.robot, goal, horizon, restrict_final,
+                               condition_on_goal=condition_on_goal)
 
     def reproduce(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
-                  restrict_final: bool = True, tracking: TrackingOptions = TrackingOptions()) -> Reproduction:
+                  restrict_final: bool = True, tracking: TrackingOptions = TrackingOptions(),
+                  condition_on_goal: bool | GoalConditioning = True) -> Reproduction:
         """Reproduce the skill from ``state`` to ``goal`` (paper §V-A): :meth:`plan`, then the Riemannian
         LQT through the planned Gaussians from the observed robot state (:func:`skillseq.planning.lqt.track`).
 
         Args: as :meth:`plan`, and ``tracking``: the LQT's weights and limits (``dt`` is the skill's).
         """
-        plan = self.plan(state, goal, horizon, restrict_final)
+        plan = self.plan(state, goal, horizon, restrict_final, condition_on_goal)
         if not isinstance(tracking, TrackingOptions):
             raise InvalidInput(f"tracking: expected a TrackingOptions, got {type(tracking).__name__}")
         result = lqt.track(plan.means, plan.covariances, state.robot, dt=self.dt, options=tracking)

@@ -30,7 +30,7 @@ from skillseq.models.conditions import ConditionModels
 from skillseq.models.tphsmm import TPHSMM
 from skillseq.planning.cascade import CascadeOptions, Junction, as_first_skill, cascade, check_provenance
 from skillseq.planning.diagnosis import infeasibility_message
-from skillseq.planning.plan import plan_components
+from skillseq.planning.plan import GoalConditioning, plan_components
 from skillseq.planning.viterbi import Segment
 from skillseq.skill import Skill
 from skillseq.state import State, as_state
@@ -182,7 +182,7 @@ class Task(archive.Archived):
         return Task.compose(self.skills[position:], self.options)
 
     def plan(self, state: State, goal: np.ndarray | None = None, horizon: int | None = None,
-             restrict_final: bool = True) -> Plan:
+             restrict_final: bool = True, condition_on_goal: bool | GoalConditioning = True) -> Plan:
         """Most likely state sequence s* of the composed model from ``state`` to ``goal`` (docs/theory.md §14 step 2).
 
         Args:
@@ -190,6 +190,7 @@ class Task(archive.Archived):
             goal: desired final robot state ``(8,)`` ξ_T; None plans with ξ_1 only.
             horizon: T (default: ``model.mean_length``, the sum of the skills' mean lengths).
             restrict_final: end s* in a final component of the last skill (docs/theory.md §9).
+            condition_on_goal: with a goal, end the planned Gaussians at it (see :meth:`Skill.plan`).
         Returns:
             :class:`Plan` with s* split into one segment per skill.
         Raises:
@@ -199,10 +200,11 @@ class Task(archive.Archived):
         """
         state = as_state(state)
         horizon = self.model.mean_length if horizon is None else validation.horizon(horizon)
-        return self._planned(state, state.robot, goal, horizon, restrict_final, None)
+        return self._planned(state, state.robot, goal, horizon, restrict_final, None, condition_on_goal)
 
     def replan(self, frames: State, robot: np.ndarray, goal: np.ndarray | None, horizon: int,
-               current: tuple[int, int], restrict_final: bool = True) -> Plan:
+               current: tuple[int, int], restrict_final: bool = True,
+               condition_on_goal: bool | GoalConditioning = True) -> Plan:
         """s* from inside the first skill: the robot has spent ``current[1]`` steps in its component
         ``current[0]`` (docs/realtime.md). The frames are the entities of ``frames`` (the robot frame
         ``"r"`` of ``frames.robot``, the skill's start), ``robot`` the observed state ξ_1 now.
@@ -210,14 +212,14 @@ class Task(archive.Archived):
         Returns:
             :class:`Plan` over the ``horizon`` remaining steps, ``state`` = ``frames.with_robot(robot)``.
         """
-        return self._planned(frames, robot, goal, horizon, restrict_final, current)
+        return self._planned(frames, robot, goal, horizon, restrict_final, current, condition_on_goal)
 
     def _planned(self, frames: State, robot: np.ndarray, goal: np.ndarray | None, horizon: int, restrict_final: bool,
-                 current: tuple[int, int] | None) -> Plan:
+                 current: tuple[int, int] | None, condition_on_goal: bool | GoalConditioning) -> Plan:
         """The plan of :meth:`plan` and :meth:`replan`: frames from ``frames``, ξ_1 = ``robot``."""
         try:
             result = plan_components(self.model, frames.frame_poses(self.model.frames), robot, goal, horizon,
-                                     restrict_final, current=current)
+                                     restrict_final, current=current, condition_on_goal=condition_on_goal)
         except InfeasibleHorizon as exc:
             raise InfeasibleHorizon(infeasibility_message(self.model, self.junctions, self.names, self.options, horizon,
                                                           str(exc))) from None

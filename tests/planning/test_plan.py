@@ -51,7 +51,7 @@ def test_plan_score_is_eq_3_of_its_path_and_no_other_path_scores_higher(grasp):
     world = state.frame_poses(skill.frames)
     means, covariances = skill.model.global_gaussians(world)
     goal = np.r_[frames.to_world(state.objects["cap"], synthetic.SIDE.grasp), synthetic.CLOSED_WIDTH]
-    plan = plan_components(skill.model, world, state.robot, goal)
+    plan = plan_components(skill.model, world, state.robot, goal, condition_on_goal=False)   # the paper's plan
     assert plan.horizon == skill.model.mean_length
     np.testing.assert_array_equal(plan.means, means[plan.path])
     np.testing.assert_array_equal(plan.covariances, covariances[plan.path])

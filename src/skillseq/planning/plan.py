@@ -67,6 +67,73 @@ class ComponentPlan:
         return len(self.path)
 
 
+@dataclass(frozen=True)
+class GoalConditioning:
+    """How a given goal shapes the end of a plan (docs/theory.md §13, "Reaching the given goal").
+
+    The paper uses the goal only to choose s* (the last observation of eq. (3)); the reference then ends
+    near the final component's mean, which can be centimetres from the goal. Conditioned on the goal,
+    every step of the last segment of s* tracks the mean of the product of its Gaussian with
+    ``N(goal, Σ_g)``, ``Σ_g = diag(position_std² ×3, orientation_std² ×3, gripper_std²)`` (eq. (1)); the
+    steps before the last keep the component's covariance, so that the reference turns to the goal with
+    the stiffness of any segment (no jump), and the last step takes the product's covariance, a terminal
+    target.
+
+    Attributes:
+        enabled: False keeps the paper's behaviour.
+        position_std: metres; orientation_std: S³-rad; gripper_std: metres (the goal's standard deviations).
+    """
+
+    enabled: bool = True
+    position_std: float = 5e-5
+    orientation_std: float = 2e-4
+    gripper_std: float = 5e-5
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "enabled", validation.flag(self.enabled, "GoalConditioning.enabled"))
+        for name in ("position_std", "orientation_std", "gripper_std"):
+            object.__setattr__(self, name, validation.real(getattr(self, name), f"GoalConditioning.{name}", 0.0,
+                                                           open_low=True))
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """``Σ_g`` ``(7, 7)``."""
+        return np.diag([self.position_std**2] * 3 + [self.orientation_std**2] * 3 + [self.gripper_std**2])
+
+
+def goal_conditioning(value: bool | GoalConditioning) -> GoalConditioning:
+    """``condition_on_goal`` as given to the planners: True (the defaults), False (off) or the options."""
+    if isinstance(value, GoalConditioning):
+        return value
+    return GoalConditioning(enabled=validation.flag(value, "condition_on_goal"))
+
+
+def conditioned_on_goal(plan: ComponentPlan, goal: np.ndarray, conditioning: GoalConditioning) -> ComponentPlan:
+    """``plan`` with its last segment conditioned on ``goal (8,)`` (see :class:`GoalConditioning`)."""
+    means, covariances = condition_end_on_goal(plan.means, plan.covariances, plan.path, goal, conditioning)
+    return ComponentPlan(path=plan.path, segments=plan.segments, log_likelihood=plan.log_likelihood, means=means,
+                         covariances=covariances)
+
+
+def condition_end_on_goal(means: np.ndarray, covariances: np.ndarray, components: np.ndarray, goal: np.ndarray,
+                          conditioning: GoalConditioning) -> tuple[np.ndarray, np.ndarray]:
+    """Planned Gaussians ``(n, 8)``, ``(n, 7, 7)`` of consecutive steps with their components ``(n,)``, the last
+    run of one component conditioned on ``goal (8,)`` (see :class:`GoalConditioning`); copies."""
+    from skillseq.stats.product import gaussian_product
+
+    goal = validation.robot_states(goal, "goal", ndim=1)
+    components = np.asarray(components)
+    first = len(components) - 1
+    while first > 0 and components[first - 1] == components[-1]:
+        first -= 1
+    mean, covariance = gaussian_product(np.stack([means[first], goal]),
+                                        np.stack([covariances[first], conditioning.covariance]))
+    means, covariances = np.array(means, dtype=float), np.array(covariances, dtype=float)
+    means[first:] = mean
+    covariances[-1] = covariance
+    return means, covariances
+
+
 def observed_log_emission(means: np.ndarray, covariances: np.ndarray, start: np.ndarray, goal: np.ndarray | None,
                           horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """The observed rows of eq. (3)'s emission table with missing observations: ``rows (R,)`` and
@@ -164,7 +231,8 @@ def model_gaussians(model: TPHSMM, frame_poses: Mapping[str, np.ndarray],
 
 def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start: np.ndarray,
                     goal: np.ndarray | None = None, horizon: int | None = None,
-                    restrict_final: bool = True, current: tuple[int, int] | None = None) -> ComponentPlan:
+                    restrict_final: bool = True, current: tuple[int, int] | None = None,
+                    condition_on_goal: bool | GoalConditioning = True) -> ComponentPlan:
     """s* of ``model`` from the robot state ``start`` to ``goal`` with the frames at ``frame_poses``.
 
     Args:
@@ -176,6 +244,8 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
         restrict_final: end s* in a final component (eq. (3) with the exit probabilities ε).
         current: ``(k, e)``: replan from inside a segment of component k that has lasted e ≥ 0 steps; s*
             then starts in k with its remaining duration (default: start afresh, s*_1 drawn from π).
+        condition_on_goal: with a goal, end the planned Gaussians at it (:class:`GoalConditioning`; True:
+            the defaults; False: the paper's plan, whose Gaussians end at the final component).
     Raises:
         UnknownFrame: a frame of the model is missing from ``frame_poses``.
         InfeasibleHorizon: no path of T steps exists.
@@ -184,6 +254,7 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
     """
     horizon = model.mean_length if horizon is None else validation.horizon(horizon)
     restrict_final = validation.flag(restrict_final, "restrict_final")
+    conditioning = goal_conditioning(condition_on_goal)
     # Only the components an observation can select need their Gaussians before the recursion: ξ_1 is
     # emitted by the first segment (an initial component, or the entry one), ξ_T by the last (a final
     # component when restricted); an emission left 0 elsewhere cannot be on any path's observed rows.
@@ -215,8 +286,11 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
         segments = [Segment(current[0] if s.component == model.n_components else s.component, s.start, s.stop)
                     for s in segments]
     means, covariances = model_gaussians(model, frame_poses, np.unique(path))
-    return ComponentPlan(path=path, segments=segments, log_likelihood=result.log_likelihood, means=means[path],
+    plan = ComponentPlan(path=path, segments=segments, log_likelihood=result.log_likelihood, means=means[path],
                          covariances=covariances[path])
+    if goal is not None and conditioning.enabled:
+        plan = conditioned_on_goal(plan, goal, conditioning)
+    return plan
 
 
 def _check_work(horizon: int, n_components: int, longest: int) -> None:
