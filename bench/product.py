@@ -17,11 +17,10 @@ Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/product.py``
 
 from __future__ import annotations
 
-import statistics
-import time
 import warnings
 
 import numpy as np
+from timing import median_wall_and_cpu
 
 import skillseq as ss
 from skillseq.datasets import baxter_valve
@@ -64,13 +63,8 @@ def peer_product(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray) -
 
 
 def cpu_ms(function, repeats: int) -> float:
-    function()
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        function()
-        times.append(time.process_time() - start)
-    return 1e3 * statistics.median(times)
+    """Median CPU time of ``function()`` in milliseconds (:func:`timing.median_wall_and_cpu`)."""
+    return 1e3 * median_wall_and_cpu(function, repeats)[1]
 
 
 def baxter_cases() -> list[tuple[str, np.ndarray, np.ndarray]]:
