@@ -156,7 +156,7 @@ def test_evaluating_only_the_observable_components_plans_as_the_full_table(with_
     goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["side"]) if with_goal else None
     model = task.model
     world = state.frame_poses(model.frames)
-    plan = plan_components(model, world, state.robot, goal, restrict_final=restrict_final)
+    plan = plan_components(model, world, state.robot, goal, restrict_final=restrict_final, condition_on_goal=False)
     means, covariances = model.global_gaussians(world)
     table = observation_log_emission(means, covariances, state.robot, goal, model.mean_length)
     expected = hsmm_viterbi(table, *model.log_parameters(), model.duration_log_pmf(model.mean_length),

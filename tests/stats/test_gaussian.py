@@ -174,8 +174,11 @@ def test_compiled_product_equals_the_numpy_reference(seed, n_products, n_factors
         warnings.simplefilter("ignore", RuntimeWarning)   # both warn alike on a hard product; compared below
         mean, cov, report = product_mode(means, covs, mask)
         expected_mean, expected_cov, expected = product_mode_reference(means, covs, mask)
-    regular = ~report.on_cut & ~expected.on_cut
-    np.testing.assert_allclose(report.objective, expected.objective, rtol=1e-9, atol=1e-12)
+    # Next to a jump of J on a cut locus the point where a run stops is not unique (stats.product): there
+    # both must say so; elsewhere they must agree.
+    np.testing.assert_array_equal(report.on_cut, expected.on_cut)
+    regular = ~report.on_cut
+    np.testing.assert_allclose(report.objective[regular], expected.objective[regular], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(manifold.log(expected_mean[regular], mean[regular]), 0.0, atol=1e-6)
     np.testing.assert_allclose(cov[regular], expected_cov[regular], rtol=1e-5, atol=1e-9)
     np.testing.assert_array_equal(report.converged, expected.converged)
