@@ -320,14 +320,16 @@ def reproduction_timings(record: SkillRecord) -> dict:
         demo = next(d for d in record.demonstrations if d.label == label)
         state = demo.state_at(0)
         means, _ = record.skill.global_gaussians(state)
+        # t(s*) and t(u*) timed apart (their difference from one reproduce() call could come out below 0 on a
+        # loaded machine)
         start = time.perf_counter()
-        reproduction = record.skill.reproduce(state, goal=means[final])
-        total = time.perf_counter() - start
+        plan = record.skill.plan(state, goal=means[final])
+        planning = time.perf_counter() - start
         start = time.perf_counter()
-        lqt.track(reproduction.means, reproduction.covariances, state.robot, dt=record.skill.dt)
+        tracked = lqt.track(plan.means, plan.covariances, state.robot, dt=record.skill.dt)
         control = time.perf_counter() - start
-        rows.append((len(reproduction.states), max(total - control, 0.0), control,
-                     record.label_of_final(int(reproduction.components[-1])) == label))
+        rows.append((len(tracked.states), planning, control,
+                     record.label_of_final(int(plan.path[-1])) == label))
     rows_array = np.array(rows, dtype=float)
     return {"T": int(record.skill.model.mean_length), "s_star": float(np.median(rows_array[:, 1])),
             "u_star": float(np.median(rows_array[:, 2])), "branch_right": int(rows_array[:, 3].sum()),
