@@ -494,7 +494,9 @@ def _trial_job(job: dict) -> TrialRecord:
             task = Task.load(job["tasks"][task_name])
             last, instance = instances[offset + len(task.skills) - 1]
             goal = np.asarray(job["goals"][last][instance])
-            result = execute(task, judged, goal=goal)
+            # The goals are Γ_T means in g, averaged over demonstrations in other scenes: they choose the
+            # branch (eq. (3)) but are no target for this scene, so the reference is not conditioned on them.
+            result = execute(task, judged, goal=goal, condition_on_goal=False)
             plan_seconds.append(result.timings["plan"])
             for step in result.steps:
                 branches.append(job["labels"][step.skill].get(str(int(step.segment.original[-1])), "?"))
