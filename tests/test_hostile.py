@@ -352,7 +352,11 @@ def test_stale_temporary_files_of_killed_writers_are_removed_by_the_next_save(fi
 
 @pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGINT", "SIGHUP"])
 def test_a_signal_during_a_save_removes_the_temporary_file(tmp_path, signal_name):
+    # a process started in the background by a shell inherits SIGINT ignored; the child handles it as an
+    # interactive Python does (KeyboardInterrupt), whatever started this test run
     script = textwrap.dedent(f"""
+        import signal
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         import numpy as np
         from skillseq import archive
         data = np.random.default_rng(0).normal(size=(8_000_000,))
