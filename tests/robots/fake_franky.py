@@ -4,7 +4,8 @@ milliseconds, asynchronous motions whose errors surface in ``poll_motion``/``joi
 returning futures, exceptions defined in the ``franky`` module.
 
 The robot is kinematic and exact: a waypoint motion moves along geodesics and reaches each waypoint after its
-minimum time (the robot's clock is wall time since construction), a ``CartesianMotion`` jumps to its target, an impedance tracking motion
+minimum time on the robot's clock, which advances by 1 ms whenever the state is read (so tests do not depend on
+how the test process is scheduled), a ``CartesianMotion`` jumps to its target, an impedance tracking motion
 sits on its latest reference. ``fail_motion_after`` / ``gripper_error`` make the next motion / gripper command
 fail the way libfranka reports a reflex or a gripper fault. Install it with :func:`installed` (it replaces the
 ``franky`` module in ``sys.modules`` for the duration of a test).
@@ -140,7 +141,7 @@ class Robot:
     def __init__(self, fci_hostname: str, relative_dynamics_factor=1.0, realtime_config=None, **options) -> None:
         self.fci_hostname = fci_hostname
         self.realtime_config = realtime_config
-        self._start = time.perf_counter()
+        self._ticks = 0                     # the robot clock in ms: advances by one each time the state is read
         self._pose = np.array([0.4, 0.0, 0.5, 0.0, 1.0, 0.0, 0.0])      # pointing down (180° about x), w = 0
         self._motion = None
         self._motion_start = 0.0
@@ -152,10 +153,11 @@ class Robot:
         Robot.instances.append(self)
 
     def _now(self) -> float:
-        return time.perf_counter() - self._start
+        return self._ticks / 1000.0
 
     @property
     def state(self) -> _State:
+        self._ticks += 1
         return _State(self._now())
 
     @property
@@ -212,6 +214,7 @@ class Robot:
         while self.poll_motion():
             if deadline is not None and time.perf_counter() > deadline:
                 return False
+            self._ticks += 1                # the robot keeps moving while we wait
             time.sleep(0.001)
         return True
 
