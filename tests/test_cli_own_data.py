@@ -104,3 +104,53 @@ def test_run_executes_a_task_file_in_the_cell_with_the_users_object(files, capsy
                  str(files / "objects.json"), "--position-noise", "0", "--orientation-noise", "0"]) == 0
     printed = capsys.readouterr().out
     assert "executed reach in the cell" in printed and "| 0: reach | " in printed
+
+
+def test_plan_conditions_on_the_goal_unless_told_not_to(files, capsys):
+    """--no-goal-conditioning gives the paper's reference (ends at the last component's mean); the default
+    ends at the goal; both equal the library's Task.plan with the same option."""
+    goal = np.array(json.loads((files / "goal.json").read_text())["robot"]) + [0.02, -0.01, 0, 0, 0, 0, 0, 0]
+    (files / "moved_goal.json").write_text(json.dumps({"robot": goal.tolist()}))
+    common = ["plan", str(files / "twice.task"), "--state", str(files / "state.json"), "--goal",
+              str(files / "moved_goal.json")]
+    assert main(common + ["--out", str(files / "conditioned.npz")]) == 0
+    assert main(common + ["--no-goal-conditioning", "--out", str(files / "paper.npz")]) == 0
+    capsys.readouterr()
+    task = ss.Task.load(files / "twice.task")
+    state = ss.State(**json.loads((files / "state.json").read_text()))
+    for name, option in (("conditioned.npz", True), ("paper.npz", False)):
+        with np.load(files / name, allow_pickle=False) as data:
+            plan = task.plan(state, goal=goal, condition_on_goal=option)
+            np.testing.assert_allclose(data["states"], lqt.track(plan.means, plan.covariances, state.robot,
+                                                                 dt=0.02).states, atol=1e-12)
+    with np.load(files / "conditioned.npz") as conditioned, np.load(files / "paper.npz") as paper:
+        assert np.linalg.norm(conditioned["states"][-1, :3] - goal[:3]) < 0.002
+        assert np.linalg.norm(paper["states"][-1, :3] - goal[:3]) > 0.005
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["--goal-position-std", "0"], "GoalConditioning.position_std"),
+    (["--goal-orientation-std", "nan"], "GoalConditioning.orientation_std"),
+])
+def test_bad_goal_conditioning_options_are_one_line(files, capsys, arguments, message):
+    status = main(["plan", str(files / "twice.task"), "--state", str(files / "state.json"), "--goal",
+                   str(files / "goal.json"), *arguments])
+    error = capsys.readouterr().err
+    assert status == 2 and error.startswith("skillseq: error:") and message in error and error.count("\n") == 1
+
+
+def test_run_closed_loop_from_the_command_line(files, capsys):
+    pytest.importorskip("mujoco")
+    assert main(["compose", str(files / "reach.skill"), "-o", str(files / "reach1.task")]) == 0
+    state = json.loads((files / "state.json").read_text())
+    state["objects"]["box"][2] = 0.06
+    (files / "raised1.json").write_text(json.dumps(state))
+    (files / "objects1.json").write_text(json.dumps({"box": {"shape": "box", "size": [0.02, 0.02, 0.02]}}))
+    capsys.readouterr()
+    common = ["run", "--task", str(files / "reach1.task"), "--state", str(files / "raised1.json"), "--objects",
+              str(files / "objects1.json"), "--position-noise", "0", "--orientation-noise", "0"]
+    assert main(common + ["--replan-hz", "5"]) == 0
+    assert "executed reach in the cell" in capsys.readouterr().out
+    assert main(common + ["--replan-hz", "-1"]) == 2
+    error = capsys.readouterr().err
+    assert error.startswith("skillseq: error:") and "hz" in error and error.count("\n") == 1

@@ -41,6 +41,7 @@ import numpy as np
 
 from skillseq import strictjson
 from skillseq.errors import InvalidInput, RobotError, SkillseqError
+from skillseq.execution import ReplanOptions
 from skillseq.models.initialization import FEATURE_SCALINGS
 from skillseq.models.learning import INITIALIZATIONS, LearningOptions
 from skillseq.planning.cascade import DIVERGENCES, TRANSITION_WEIGHTINGS, CascadeOptions
@@ -217,6 +218,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--video", type=Path, help="write an MP4 of the run here")
     run.add_argument("--position-noise", type=float, help="perception noise RMS in metres (default 0.01)")
     run.add_argument("--orientation-noise", type=float, help="perception noise RMS in radians (default 3°)")
+    run.add_argument("--replan-hz", type=float, help="with --task: re-observe and re-plan this often while a skill "
+                     "runs (closed loop, docs/realtime.md); default: re-observe between skills only (Alg. 2)")
+    run.add_argument("--replan-threshold", type=float, default=ReplanOptions.threshold,
+                     help=f"metres an observation must differ from an object's frame to move it (default "
+                     f"{ReplanOptions.threshold:g})")
+    run.add_argument("--replan-near", type=float, default=ReplanOptions.near,
+                     help=f"metres from the tool within which an object's frame stays put (default {ReplanOptions.near:g})")
     run.set_defaults(run=_run)
 
     record = commands.add_parser("record", help="record kinesthetic demonstrations on a Franka robot while a person "
@@ -323,6 +331,16 @@ def _tracking_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"Riccati passes at most (default {defaults.max_passes})")
     parser.add_argument("--lqt-tol", type=float, default=defaults.tol,
                         help=f"the LQT's convergence threshold on the nominal change (default {defaults.tol:g})")
+    from skillseq.planning.plan import GoalConditioning
+    goal = GoalConditioning()
+    parser.add_argument("--no-goal-conditioning", action="store_true",
+                        help="the paper's behaviour: the goal only chooses s*, the reference ends at the last "
+                        "component's mean (default: the last segment is conditioned on the goal and ends there)")
+    parser.add_argument("--goal-position-std", type=float, default=goal.position_std,
+                        help=f"metres; the goal's standard deviation in position when conditioning on it (default "
+                        f"{goal.position_std:g})")
+    parser.add_argument("--goal-orientation-std", type=float, default=goal.orientation_std,
+                        help=f"S³-rad; the goal's standard deviation in orientation (default {goal.orientation_std:g})")
 
 
 def _tracking(arguments: argparse.Namespace):
@@ -330,6 +348,12 @@ def _tracking(arguments: argparse.Namespace):
     return TrackingOptions(control_weight=arguments.control_weight,
                            terminal_velocity_weight=arguments.terminal_velocity_weight, b_mode=arguments.b_mode,
                            max_passes=arguments.max_passes, tol=arguments.lqt_tol)
+
+
+def _goal_conditioning(arguments: argparse.Namespace):
+    from skillseq.planning.plan import GoalConditioning
+    return GoalConditioning(enabled=not arguments.no_goal_conditioning, position_std=arguments.goal_position_std,
+                            orientation_std=arguments.goal_orientation_std)
 
 
 def _plan(arguments: argparse.Namespace) -> int:
@@ -342,7 +366,8 @@ def _plan(arguments: argparse.Namespace) -> int:
     goal = read_goal(arguments.goal) if arguments.goal is not None else None
     tracking = _tracking(arguments)
     start = time.perf_counter()
-    plan = task.plan(state, goal=goal, horizon=arguments.horizon, restrict_final=not arguments.unrestricted_end)
+    plan = task.plan(state, goal=goal, horizon=arguments.horizon, restrict_final=not arguments.unrestricted_end,
+                     condition_on_goal=_goal_conditioning(arguments))
     elapsed = time.perf_counter() - start
     print(f"planned {plan.horizon} steps in {elapsed:.3f} s, log-likelihood {plan.log_likelihood:.2f}")
     print("| skill | steps | components (own indices) |")
@@ -480,7 +505,11 @@ def _run_task(arguments: argparse.Namespace) -> int:
         from skillseq.sim.render import VideoRecorder
         recorder = VideoRecorder(env.cell)
         env.hook = recorder.callback
-    result = execute(task, env, goal=goal, tracking=_tracking(arguments))
+    replan = None
+    if arguments.replan_hz is not None:
+        replan = ReplanOptions(arguments.replan_hz, arguments.replan_threshold, arguments.replan_near)
+    result = execute(task, env, goal=goal, tracking=_tracking(arguments), replan=replan,
+                     condition_on_goal=_goal_conditioning(arguments))
     final = result.final_state.robot
     print(f"executed {' · '.join(task.names)} in the cell in {result.timings['total']:.1f} s: {result.plan.horizon} "
           f"steps, max tracking error {1e3 * result.max_position_error:.1f} mm")
