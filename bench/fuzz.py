@@ -555,13 +555,29 @@ def worker(format_name: str, memory_gib: float, cpu_seconds: int, cases: Path, s
             outcome, detail = "invalid", str(exc)
         except BaseException as exc:  # noqa: BLE001 - what the fuzzer is looking for
             outcome, detail = "crash", f"{type(exc).__name__}: {str(exc)[:200]}"
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        peak = peak_memory()
         return {"outcome": outcome, "detail": detail, "seconds": time.perf_counter() - start, "peak": peak}
 
     if warm_up is not None:
         judge(warm_up, 600)  # compiling the kernels once
     for line in cases.read_text().splitlines()[start:]:
         print(json.dumps(judge(Path(line))), flush=True)
+
+
+def peak_memory() -> int:
+    """This process's peak resident memory in bytes since it started its program.
+
+    Linux keeps the high-water mark of the parent's pages that a forked child shared before its exec in
+    ``ru_maxrss`` (a child of a 1 GiB pytest process reports 1 GiB), so the worker reads ``VmHWM``, the peak of
+    its own address space, where /proc has it."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
 # ------------------------------------------------------------------------------------------------
