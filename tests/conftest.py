@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import strategies as st
@@ -58,3 +60,14 @@ def baxter_demonstrations():
     ``valve`` and ``target``, both static; dt = 0.1)."""
     from skillseq.datasets import baxter_valve
     return baxter_valve()
+
+
+def headless_environment() -> dict[str, str]:
+    """This process's environment without the variables that choose a rendering backend or a display: what a
+    user on a headless machine who has set nothing for rendering has (``skillseq.sim.render.RENDERING_VARIABLES``;
+    without the ``sim`` extra, the display variables only)."""
+    try:
+        from skillseq.sim.render import RENDERING_VARIABLES as names
+    except ImportError:
+        names = ("PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")
+    return {name: value for name, value in os.environ.items() if name not in names}

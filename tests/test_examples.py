@@ -2,25 +2,17 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from tests.conftest import headless_environment
+
 pytest.importorskip("matplotlib")
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-DISPLAY_VARIABLES = ("PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")
-
-
-def headless_environment() -> dict[str, str]:
-    try:
-        from skillseq.sim.render import RENDERING_VARIABLES as names
-    except ImportError:                 # without the sim extra only the display matters
-        names = DISPLAY_VARIABLES
-    return {name: value for name, value in os.environ.items() if name not in names}
 
 
 def run_example(name: str, *arguments: str, cwd: Path) -> subprocess.CompletedProcess:

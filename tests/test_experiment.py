@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 
@@ -13,11 +12,11 @@ pytest.importorskip("mujoco")
 pytest.importorskip("matplotlib")
 
 from skillseq import cli  # noqa: E402
-from skillseq.sim.render import RENDERING_VARIABLES  # noqa: E402
+from tests.conftest import headless_environment  # noqa: E402
 from skillseq.experiment import SEQUENCES, SKILLS, TASKS, _category, trial_seeds  # noqa: E402
 
 
-HEADLESS = {name: value for name, value in os.environ.items() if name not in RENDERING_VARIABLES}
+HEADLESS = headless_environment()
 """The environment of a user on a headless machine who has set nothing for rendering."""
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import headless_environment
+
 ROOT = Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "docs" / "tutorial.md"
 SKIP_MARK = "# not run by the tests"
@@ -33,7 +35,7 @@ def test_the_tutorial_runs_in_a_fresh_folder(tmp_path):
     assert len(blocks) >= 8
     script = tmp_path / "tutorial.py"
     script.write_text("\n\n".join(blocks), encoding="utf-8")
-    env = {key: value for key, value in os.environ.items() if key not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    env = headless_environment()
     env["PYTHONPATH"] = str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", "")
     start = time.perf_counter()
     done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,

@@ -7,14 +7,14 @@ import subprocess
 import sys
 import textwrap
 
-import numpy as np
 import pytest
 
 from skillseq.errors import RenderingUnavailable
 from skillseq.sim import render
-from skillseq.sim.render import BACKEND_VARIABLE, RENDERING_VARIABLES
+from skillseq.sim.render import BACKEND_VARIABLE
+from tests.conftest import headless_environment
 
-HEADLESS = {name: value for name, value in os.environ.items() if name not in RENDERING_VARIABLES}
+HEADLESS = headless_environment()
 
 
 def run_python(code: str, **extra_env: str) -> subprocess.CompletedProcess:
