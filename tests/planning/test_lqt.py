@@ -262,7 +262,6 @@ def test_iteration_converges_on_three_targets_with_large_rotations(rng, control_
     assert result.nominal_change < 1e-6
     assert result.n_passes > 2  # the rotation really is curved: the T_{x_1} pass is not enough
     history = result.cost_history
-    running_min = np.minimum.accumulate(history)
     assert np.all(np.diff(history) <= 0)
     # Beyond the first passes J changes only at the linearization-mismatch level; with stiff tracking
     # (small r) it is non-increasing up to round-off.
