@@ -38,6 +38,10 @@ to a jump, the density has no maximum: the supremum is approached on the cut loc
 
 Batched: all components and all starts iterate together; runs that converge or meet another run of
 the same product drop out.
+
+Why one file of more than 400 lines: it is one algorithm, the multi-start Newton search for the mode of eq. (1)
+with its options and report, and about 60 of its lines are the maths above; the compiled form lives in
+:mod:`skillseq.stats.product_kernel`.
 """
 
 from __future__ import annotations

@@ -9,6 +9,10 @@ advances all runs together and pays its per-call overhead on every iteration unt
 converged, while here each run stops on its own. Both stop a run that reaches another run's basin, by
 slightly different rules (within 1e-2 of an earlier run's end here, equal coordinates rounded to 1e-2
 there), so they keep the same minimum unless two minima nearly tie.
+
+Why one file of more than 400 lines: it is the one search above written as small numba functions that call
+each other (objective, derivatives, one run, the merge of runs), which read best beside each other and against
+the reference they mirror.
 """
 
 from __future__ import annotations
