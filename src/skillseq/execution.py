@@ -27,6 +27,10 @@ the old remainder, so the new reference continues the old one without a jump (do
 
 This module only uses the library's lower layers; simulators (``skillseq.sim``) and real robots
 implement :class:`Environment`.
+
+Why one file of more than 400 lines: Alg. 2, the results it returns and its closed-loop variant share one
+per-skill step (observe, evaluate the segment in the skill's own model, LQT, track), and the closed loop only
+interleaves re-observation and replanning into that step.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Learning a TP-HSMM from demonstrations in several frames (docs/theory.md §6.3–§6.5).
 
 0. Unless given, find the skill instances B from the demonstrations' end poses and choose K by BIC
-   (:mod:`.selection`).
+   (:mod:`skillseq.models.model_selection`).
 1. Initialize hard assignments and per-frame Gaussians from them: k-bins for one branch; for several,
    each instance's demonstrations get their own left-right chain (k-bins within the instance, components
    allotted in proportion to its demonstrations, the chain's last component ending them all), or
@@ -11,6 +11,10 @@
 3. Viterbi-decode every demonstration, run-length encode it, and count initial components,
    transitions between different components, exits and segment durations: this gives π, a (zero
    diagonal), ε and the Gaussian durations of the HSMM. Components never visited are removed.
+
+Why one file of more than 400 lines: steps 1–3 are one pipeline whose helpers share the EM state and the
+options; choosing B and K and the initial assignments, which read apart, already live in
+:mod:`skillseq.models.model_selection` and :mod:`skillseq.models.initialization`.
 """
 
 from __future__ import annotations

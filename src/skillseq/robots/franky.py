@@ -47,6 +47,10 @@ waited for.
 exception's type and its text, e.g. ``track (CartesianWaypointMotion): ControlException: libfranka: Move
 command aborted: motion aborted by reflex! ["cartesian_reflex"]``. After a reflex, :meth:`FrankyEnvironment.recover`
 runs the robot's automatic error recovery.
+
+Why one file of more than 400 lines: it is one adapter, the :class:`skillseq.execution.Environment` protocol
+over franky, whose methods share the connection, the conventions at the border and the error mapping described
+above; recording lives in :mod:`skillseq.robots.recording`.
 """
 
 from __future__ import annotations

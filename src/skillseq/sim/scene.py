@@ -23,6 +23,9 @@ lying flat):
 
 Everything is ordinary rigid-body physics: objects have free joints and are moved only by contacts
 and gravity; the robot only by joint torques (see :mod:`skillseq.sim.controller`).
+
+Why one file of more than 400 lines: it is one scene, whose layout, objects and MjSpec builders all refer to
+the same dimensions and frames; the controller, the rendering and the environment live in their own modules.
 """
 
 from __future__ import annotations
