@@ -15,7 +15,7 @@ from skillseq.errors import InvalidInput
 
 @dataclass(frozen=True)
 class ReadLimits:
-    """Bounds :func:`read_archive` enforces before it allocates (docs/file-formats.md, "Limits").
+    """Bounds :func:`~skillseq.archive.read_archive` enforces before it allocates (docs/file-formats.md, "Limits").
 
     Attributes:
         max_array_bytes: largest total of the arrays' sizes as the header declares them (dtype × shape);

@@ -14,7 +14,7 @@ from skillseq.task import Task
 
 @dataclass(frozen=True)
 class SelectionOptions:
-    """How :func:`select_sequence` prunes and composes (:mod:`skillseq.selection`).
+    """How :func:`~skillseq.selection.select_sequence` prunes and composes (:mod:`skillseq.selection`).
 
     Attributes:
         significance: α in (0, 1): a precondition or goal counts as likely unless its χ² p-value is below α.
