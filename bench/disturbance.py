@@ -43,6 +43,7 @@ class Pusher:
     def __init__(self, cell, name: str, offset: np.ndarray, at: float, then=None):
         self.cell, self.name, self.offset, self.at, self.then = cell, name, offset, at, then
         self.done = False
+        self.height = self.lowest = None      # the object's height right after the push, and its lowest since
 
     def __call__(self, cell) -> None:
         if not self.done and cell.time >= self.at:
@@ -51,6 +52,9 @@ class Pusher:
             cell.data.qvel[dof:dof + 6] = 0.0
             mujoco.mj_forward(cell.model, cell.data)
             self.done = True
+            self.height = self.lowest = float(cell.object_pose(self.name)[2])
+        elif self.done:
+            self.lowest = min(self.lowest, float(cell.object_pose(self.name)[2]))
         if self.then is not None:
             self.then(cell)
 
@@ -80,18 +84,28 @@ def trial(skill: Skill, name: str, obj: str, instance: str, final: int, seed: in
     env.hook = Pusher(env.cell, obj, offset, env.cell.time + PUSH_AT * horizon * skill.dt,
                       then=None if recorder is None else recorder.callback)
     started_at = env.cell.time
+    pusher = env.hook
     try:
         result = execute(task, env, goal=goal, replan=replan)
     except Exception as exc:                      # a planner or controller error counts as a failure
-        return {"success": False, "reason": f"{type(exc).__name__}: {exc}", "latencies": [], "push": size}
+        return {"success": False, "reason": f"{type(exc).__name__}: {exc}{fell(pusher, obj)}", "latencies": [],
+                "push": size}
     env.track(np.repeat(env.cell.robot_state()[None], 2, axis=0), settle=SETTLE)
     verdict = skill_succeeded(env.cell, name, instance, start_objects, started_at)
     if recorder is not None:
         recorder.hold(0.5)
         recorder.save(video)
     cycles = result.steps[0].cycles
-    return {"success": bool(verdict), "reason": verdict.reason, "push": size,
+    return {"success": bool(verdict), "reason": verdict.reason + ("" if verdict else fell(pusher, obj)), "push": size,
             "latencies": [c.latency for c in cycles], "followed": sum(bool(c.moved) for c in cycles)}
+
+
+def fell(pusher: Pusher, obj: str) -> str:
+    """A note for a failure's reason when the pushed object dropped more than 2 cm after the push (it was
+    pushed off the platform's edge: no grasp of the skill's instance can succeed then)."""
+    if pusher.height is None or pusher.lowest > pusher.height - 0.02:
+        return ""
+    return f" (the push moved the {obj} off its support: it fell {100 * (pusher.height - pusher.lowest):.1f} cm)"
 
 
 def percentile(values: list[float], q: float) -> float:

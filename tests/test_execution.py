@@ -5,7 +5,7 @@ import pytest
 
 import skillseq as ss
 from skillseq.errors import InfeasibleHorizon, InvalidInput
-from skillseq.geometry import frames
+from skillseq.geometry import frames, manifold
 from tests import pick_place as pp
 from tests.kinematic_env import KinematicEnvironment
 
@@ -186,6 +186,46 @@ def test_closed_loop_in_a_calm_world_does_what_alg_2_does(task):
         np.testing.assert_allclose(step.reference.states[:, :3], reference.reference.states[:, :3], atol=1e-3)
 
 
+def test_closed_loop_follows_a_cap_pushed_beside_the_open_hand(task):
+    # the tool is within `near` (5 cm) of the cap but the gripper is still open: the cap is not in the hand yet,
+    # so its frame keeps following observations (freezing it on nearness alone closed the gripper beside it)
+    state = pp.random_situation(np.random.default_rng(27))
+    goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["top"])
+    calm = ss.execute(task, KinematicEnvironment(state), goal).steps[0].reference.states
+    sample = 50
+    assert np.linalg.norm(calm[sample, :3] - state.objects["cap"][:3]) < ss.ReplanOptions(hz=10).near
+    assert np.all(calm[:sample, 7] > calm[0, 7] - ss.ReplanOptions(hz=10).closing)     # open until the push
+    env = KinematicEnvironment(state, pushes={sample: lambda env: env.move("cap", np.array([0.0, 0.03, 0.0]))})
+    result = ss.execute(task, env, goal, replan=ss.ReplanOptions(hz=10))
+    assert [c.moved for c in result.steps[0].cycles if c.moved] == [("cap",)]
+    assert _placement_error(env) < PLACED
+
+
+def test_closed_loop_carries_the_goal_with_a_plate_moved_or_turned_during_place(task):
+    # the goal was stated for the planned scene: when the plate moves while place runs, the goal keeps its pose
+    # relative to the plate (as between skills), so the cap lands on the plate where it is now
+    state = pp.random_situation(np.random.default_rng(27))
+    goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["top"])
+    grasp_steps = task.plan(state, goal).segments[0].n_steps
+    turn = np.array([0.0, 0.0, 0.0, np.cos(0.35), 0.0, 0.0, np.sin(0.35)])          # 40° about the plate's z
+
+    def turned(env):
+        env.objects["plate"] = frames.compose(env.objects["plate"], turn)
+
+    for push, replan, moved in ((_move_plate, ss.ReplanOptions(hz=10), True), (_move_plate, None, False),
+                                (turned, ss.ReplanOptions(hz=10), True), (turned, None, False)):
+        env = KinematicEnvironment(state, pushes={grasp_steps + 30: push})
+        result = ss.execute(task, env, goal, replan=replan)
+        rest = frames.compose(env.objects["plate"], pp.REST)
+        position = float(np.linalg.norm(env.objects["cap"][:3] - rest[:3]))
+        angle = float(np.degrees(manifold.orientation_angle(env.objects["cap"], rest)))
+        if replan is None:             # Alg. 2 looked before place only: the cap goes where the plate was
+            assert position > 0.05 if push is _move_plate else angle > 35
+        else:
+            assert position < PLACED and angle < 2
+            assert [c.moved for c in result.steps[1].cycles if c.moved] == [("plate",)]
+
+
 def test_replan_options_are_checked(task):
     state = pp.random_situation(np.random.default_rng(29))
     goal = pp.place_goal(state.objects["plate"], pp.INSTANCES["top"])
@@ -197,3 +237,6 @@ def test_replan_options_are_checked(task):
     with pytest.raises(InvalidInput, match="replan: .*reobserve=True"):
         ss.execute(task, KinematicEnvironment(state), goal, reobserve=False, replan=ss.ReplanOptions(hz=10))
     assert ss.ReplanOptions(hz=1000).period(0.02) == 1
+    for name in ("threshold", "near", "closing", "turn"):
+        with pytest.raises(InvalidInput, match=f"^{name}: "):
+            ss.ReplanOptions(hz=10, **{name: -0.01})

@@ -20,7 +20,8 @@ them, the remaining skills are composed and planned again from that observation.
 Closed loop (not in the paper, whose framework re-observes between skills only; ``replan=ReplanOptions(hz)``):
 while a skill runs, the environment tracks the reference only up to the next re-observation
 (``env.track(reference, until=n)``); then the world is observed, the frames of objects that moved follow
-their observation, and the rest of the task is planned again from inside the current component
+their observation (others average their observations; in the task's last skill the goal moves with the final
+component), and the rest of the task is planned again from inside the current component
 (:meth:`Task.replan`, with the observed robot state as ξ_1), the current skill's remainder re-evaluated in its
 own model and tracked by an LQT that starts at the reference's current sample and velocity, warm-started with
 the old remainder, so the new reference continues the old one without a jump (docs/realtime.md).
@@ -45,7 +46,7 @@ import numpy as np
 from skillseq import plausibility, validation
 from skillseq.errors import InfeasibleHorizon, InvalidInput
 from skillseq.geometry import frames as frame_ops
-from skillseq.geometry import manifold
+from skillseq.geometry import manifold, quaternion
 from skillseq.planning import lqt
 from skillseq.planning.lqt import TrackingOptions
 from skillseq.planning.plan import GoalConditioning, condition_end_on_goal, goal_conditioning, model_gaussians
@@ -114,19 +115,29 @@ class ReplanOptions:
         threshold: metres; an object moved when its observation is farther than this from the mean of its
             observations since it last moved (its frame then follows the observation); closer observations
             are averaged into the frame (perception noise does not move the plan).
-        near: metres; once the measured tool position has come this close to an object's frame during a
-            skill, the object may be in the hand and its frame stays put until the skill ends; so does the
-            frame of an object that moved with the tool since the previous observation (carried).
+        near: metres; an object whose frame the measured tool position is this close to while the gripper
+            closes, or at the skill's start, may be in the hand: its frame stays put until the skill ends; so
+            does the frame of an object that moved with the tool since the previous observation (carried).
+            Until the gripper closes, an object near the open hand is still observed (averaged, or followed
+            when pushed), so that the grasp uses the estimate of many observations.
+        closing: metres; the gripper closes once its measured opening is this much below the widest opening
+            measured during the skill.
+        turn: radians; an object also moved when its observed orientation is this far from the mean of its
+            observations since it last moved (it was turned or toppled; noise is a few degrees).
     """
 
     hz: float
     threshold: float = 0.025
     near: float = 0.05
+    closing: float = 0.005
+    turn: float = 0.35
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hz", validation.positive_number(self.hz, "hz"))
         object.__setattr__(self, "threshold", validation.positive_number(self.threshold, "threshold", allow_zero=True))
         object.__setattr__(self, "near", validation.positive_number(self.near, "near", allow_zero=True))
+        object.__setattr__(self, "closing", validation.positive_number(self.closing, "closing"))
+        object.__setattr__(self, "turn", validation.positive_number(self.turn, "turn"))
 
     def period(self, dt: float) -> int:
         """Samples between two re-observations for a sampling period ``dt``."""
@@ -278,7 +289,8 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         step_timings["observe"] = time.perf_counter() - tic
         segment = _segment(current, offset, position)
         replanned, deviation = False, None
-        conditioned = goal is not None and conditioning.enabled and position == len(task.skills) - 1
+        last = position == len(task.skills) - 1
+        conditioned = goal is not None and conditioning.enabled and last
         target = goal
         tic = time.perf_counter()
         if reobserve:
@@ -318,8 +330,10 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
             reached = _reached(env, result, reference.states.shape[0], skill.name)
             followed, tracked_means, tracked_covariances = reference, means, covariances
         else:
+            # the last skill's goal moves with its final component when an object moves
+            final = int(segment.original[-1]) if target is not None and last else None
             loop = _ClosedLoop(task, env, position, skill, state, target, restrict_final, tracking, replan, suffixes,
-                               conditioning)
+                               conditioning, final)
             followed, result, tracked_means, tracked_covariances, cycles, replanned_plan = loop.run(
                 reference, segment, means, covariances, _later_steps(current, offset, position))
             reached = result.states
@@ -406,9 +420,12 @@ class _ClosedLoop:
 
     def __init__(self, task: Task, env: Environment, position: int, skill: Skill, state: State,
                  goal: np.ndarray | None, restrict_final: bool, tracking: TrackingOptions, options: ReplanOptions,
-                 suffixes: dict[int, Task], conditioning: GoalConditioning) -> None:
+                 suffixes: dict[int, Task], conditioning: GoalConditioning,
+                 final: int | None = None) -> None:
         self.task, self.env, self.position, self.skill = task, env, position, skill
         self.conditioning = conditioning
+        self.final = final                          # the component the goal is carried with (last skill only)
+        self.anchor: tuple[np.ndarray, np.ndarray] | None = None   # goal and means before the latest move
         self.goal, self.restrict_final, self.tracking, self.options = goal, restrict_final, tracking, options
         if position not in suffixes:
             suffixes[position] = task.suffix(position)
@@ -416,6 +433,7 @@ class _ClosedLoop:
         self.skill_start = state.robot              # the robot frame "r" of the skill stays its start
         self.frames = dict(state.objects)           # object frames in use
         self.frozen: set[str] = set()
+        self.widest: float | None = None            # the widest measured gripper opening in the skill so far
         self.last = state                           # the previous observation
         self.sums: dict[str, tuple[np.ndarray, int]] = {}   # positions observed since a frame last moved
 
@@ -443,12 +461,14 @@ class _ClosedLoop:
             self._freeze_near(reached)
             observed = self.env.observe()
             tic = time.perf_counter()
+            before = State(robot=self.skill_start, objects=dict(self.frames))
             moved = self._follow(observed)
+            frames = State(robot=self.skill_start, objects=self.frames)
+            self._carry_goal(before, frames, bool(moved))
             component = int(planned[count])
             elapsed = 0
             while elapsed < len(history) and history[-1 - elapsed] == component:
                 elapsed += 1
-            frames = State(robot=self.skill_start, objects=self.frames)
             horizon = (n_samples - count) + later
             plan, means, covariances, solution = replan_cycle(
                 self.suffix, frames, observed.robot, self.goal, horizon, (component, elapsed), reference, count,
@@ -467,18 +487,42 @@ class _ClosedLoop:
         info["chunks"] = infos
         return followed, TrackResult(states=reached, info=info), means, covariances, tuple(cycles), plan
 
+    def _carry_goal(self, before: State, after: State, moved: bool) -> None:
+        """In the task's last skill, move the goal with its final component (:func:`carried_goal`, as between
+        skills): from the frames just ``before`` the latest move to the frames in use ``after`` it. Both are
+        averages of observations, so the goal follows the object's displacement as its estimate improves;
+        without a move the goal stays (averaging refines the frames, perception noise does not shift where
+        the skill ends)."""
+        if self.final is None:
+            return
+        if moved:
+            self.anchor = (self.goal, model_gaussians(self.skill.model, before.frame_poses(self.skill.frames))[0])
+        if self.anchor is None:
+            return
+        goal, means = self.anchor
+        now, _ = model_gaussians(self.skill.model, after.frame_poses(self.skill.frames))
+        self.goal = carried_goal(goal, means[self.final], now[self.final])
+
     def _freeze_near(self, reached: np.ndarray) -> None:
-        """Objects the tool has come near may be in the hand: their frames stop following observations."""
+        """Objects the tool is near at the skill's start or while the gripper closes may be in the hand: their
+        frames stop following observations. ``reached`` ``(n, 8)``: the states of the chunk just tracked."""
+        first = self.widest is None
+        openings = np.maximum.accumulate(np.r_[reached[0, 7] if first else self.widest, reached[:, 7]])[1:]
+        closing = reached[:, 7] < openings - self.options.closing
+        self.widest = float(openings[-1])
         for name, pose in self.frames.items():
-            if np.min(np.linalg.norm(reached[:, :3] - pose[:3], axis=1)) < self.options.near:
+            near = np.linalg.norm(reached[:, :3] - pose[:3], axis=1) < self.options.near
+            if np.any(near & closing) or (first and near[0]):
                 self.frozen.add(name)
 
     def _follow(self, observed: State) -> tuple[str, ...]:
         """Update the object frames from an observation; returns the names of those that moved.
 
-        An object moved when its observed position is farther than the threshold from the mean of its
-        observations since it last moved: its frame jumps to the observation. Otherwise the frame's position
-        becomes that mean (perception noise averages out instead of moving the plan). An object that moved
+        An object moved when its observed position is farther than ``threshold`` from the mean of its
+        observations since it last moved, or its orientation farther than ``turn``: its frame jumps to the
+        observation. Otherwise the frame becomes that mean — positions averaged, sign-aligned quaternions
+        summed and normalized (the chordal mean) — so that perception noise averages out instead of moving
+        the plan. An object that moved
         mostly with the tool since the previous observation is carried: its frame is frozen for the skill.
         """
         moved = []
@@ -486,10 +530,14 @@ class _ClosedLoop:
             if name not in self.frames or name in self.frozen:
                 continue
             pose = np.array(pose, dtype=float)
-            total, count = self.sums.get(name, (self.frames[name][:3].copy(), 1))
-            if np.linalg.norm(pose[:3] - total / count) <= self.options.threshold:
-                total, count = total + pose[:3], count + 1
-                self.frames[name] = np.r_[total / count, self.frames[name][3:]]
+            total, count = self.sums.get(name, (self.frames[name].copy(), 1))
+            if np.dot(pose[3:7], total[3:7]) < 0:       # q and −q: add the one on the mean's side
+                pose[3:7] = -pose[3:7]
+            mean = np.r_[total[:3] / count, quaternion.normalize(total[3:7])]
+            if (np.linalg.norm(pose[:3] - mean[:3]) <= self.options.threshold
+                    and manifold.orientation_angle(pose, mean) <= self.options.turn):
+                total, count = total + pose, count + 1
+                self.frames[name] = np.r_[total[:3] / count, quaternion.normalize(total[3:7])]
                 self.sums[name] = (total, count)
                 continue
             last = self.last.objects.get(name, pose)
@@ -500,7 +548,7 @@ class _ClosedLoop:
                 self.frozen.add(name)
             else:
                 self.frames[name] = pose
-                self.sums[name] = (pose[:3].copy(), 1)
+                self.sums[name] = (pose.copy(), 1)
                 moved.append(name)
         self.last = observed
         return tuple(moved)
