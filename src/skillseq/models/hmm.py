@@ -30,7 +30,29 @@ class Posteriors:
 
 
 def forward_backward(log_emission: np.ndarray, lengths: np.ndarray, init: np.ndarray, trans: np.ndarray) -> Posteriors:
-    """Log-space forward–backward (Baum–Welch E-step), docs/theory.md §6.4.
+    """Log-space forward–backward (Baum–Welch E-step), docs/theory.md §6.4, compiled
+    (:func:`skillseq.models.em_kernel.forward_backward`); the recursion, arguments and result of
+    :func:`forward_backward_reference`, equal to it up to rounding."""
+    from skillseq.models import em_kernel
+
+    lengths = np.ascontiguousarray(lengths, dtype=np.int64)
+    n_states = len(init)
+    target, source = np.nonzero(trans.T)                       # grouped by destination
+    out_source, out_target = np.nonzero(trans)                 # grouped by source
+    in_start = np.searchsorted(target, np.arange(n_states + 1))
+    out_start = np.searchsorted(out_source, np.arange(n_states + 1))
+    gamma, zeta, log_likelihood = em_kernel.forward_backward(
+        np.ascontiguousarray(log_emission, dtype=float), lengths, log_probabilities(init), in_start, source,
+        np.log(trans[source, target]), out_start, out_target, np.log(trans[out_source, out_target]))
+    counts = np.zeros((n_states, n_states))
+    counts[source, target] = zeta
+    return Posteriors(gamma=gamma, transition_counts=counts, log_likelihood=log_likelihood)
+
+
+def forward_backward_reference(log_emission: np.ndarray, lengths: np.ndarray, init: np.ndarray,
+                               trans: np.ndarray) -> Posteriors:
+    """Log-space forward–backward (Baum–Welch E-step), docs/theory.md §6.4, in plain numpy (the reference
+    of the compiled :func:`forward_backward`).
 
     ``ℓα_1(k) = log π_k + log b_k(1)``, ``ℓα_t(k) = log b_k(t) + logsumexp_h(ℓα_{t−1}(h) + log a_hk)``;
     ``ℓβ_T(k) = 0``, ``ℓβ_t(h) = logsumexp_k(log a_hk + log b_k(t+1) + ℓβ_{t+1}(k))``.

@@ -7,7 +7,9 @@
    allotted in proportion to its demonstrations, the chain's last component ending them all), or
    k-means++ on all samples (``initialization="kmeans"``; :mod:`.initialization`).
 2. TP-HMM Baum–Welch in log space; the emission of component k is the product over frames,
-   ``log b_k(t) = Σ_p log N_M(ξ_t^(p) | μ_k^(p), Σ_k^(p))``; M-step with weighted Karcher means.
+   ``log b_k(t) = Σ_p log N_M(ξ_t^(p) | μ_k^(p), Σ_k^(p))``; M-step with weighted Karcher means. The
+   emissions, forward–backward and M-step of each iteration are compiled (:mod:`.em_kernel`), each
+   beside its numpy reference.
 3. Viterbi-decode every demonstration, run-length encode it, and count initial components,
    transitions between different components, exits and segment durations: this gives π, a (zero
    diagonal), ε and the Gaussian durations of the HSMM. Components never visited are removed.
@@ -28,7 +30,7 @@ import numpy as np
 
 from skillseq import validation
 from skillseq.errors import InvalidInput, NotEnoughData
-from skillseq.models import hmm
+from skillseq.models import em_kernel, hmm
 from skillseq.models.initialization import (FEATURE_SCALINGS, allot_components, branch_kbins_labels, kmeans_labels,
                                              sample_features)
 from skillseq.models.model_selection import BranchSelection, bic, find_branches, partition
@@ -297,7 +299,7 @@ def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labe
     converged = False
     budget = max_iterations - len(history) if iterations is None else iterations
     for iteration in range(len(history), len(history) + max(budget, 1)):
-        log_emission = _padded_emissions(by_frame, means, covariances, offsets, groups)
+        log_emission = padded_emissions(by_frame, means, covariances, offsets, groups)
         posteriors = hmm.forward_backward(log_emission, lengths, init, trans)
         history.append(float(posteriors.log_likelihood.sum()))
         if on_iteration is not None:
@@ -309,14 +311,32 @@ def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labe
         weights = np.concatenate([posteriors.gamma[m, :length] for m, length in enumerate(lengths)]).T  # (K, N)
         means, covariances = _fit_components(by_frame, weights, (means, covariances), regularization)
     else:
-        log_emission = _padded_emissions(by_frame, means, covariances, offsets, groups)
+        log_emission = padded_emissions(by_frame, means, covariances, offsets, groups)
     return _EM(means, covariances, init, trans, history, converged, log_emission, groups)
 
 
-def _padded_emissions(by_frame: np.ndarray, means: np.ndarray, covariances: np.ndarray,
+def padded_emissions(by_frame: np.ndarray, means: np.ndarray, covariances: np.ndarray,
+                     offsets: np.ndarray, groups: _Groups = None) -> np.ndarray:
+    """``log b_k(t)`` summed over frames, padded per demo: ``(M, T_max, K)``; −∞ where ``groups`` keeps a
+    demonstration off a component. Compiled (:func:`skillseq.models.em_kernel.emissions`); the result of
+    :func:`padded_emissions_reference` up to rounding."""
+    n_demos, n_components = len(offsets) - 1, means.shape[0]
+    if groups is None:
+        allowed = np.ones((n_demos, n_components), dtype=bool)
+    else:
+        allowed = np.zeros((n_demos, n_components), dtype=bool)
+        for demos, components in groups:
+            allowed[np.ix_(demos, components)] = True
+    factors = gaussian.cholesky(covariances)                            # (K, P, 7, 7), regularized retry
+    log_dets = 2.0 * np.sum(np.log(np.diagonal(factors, axis1=-2, axis2=-1)), axis=-1)
+    return em_kernel.emissions(by_frame, np.asarray(offsets, dtype=np.int64), allowed,
+                               np.ascontiguousarray(means), np.linalg.inv(factors), log_dets)
+
+
+def padded_emissions_reference(by_frame: np.ndarray, means: np.ndarray, covariances: np.ndarray,
                       offsets: np.ndarray, groups: _Groups = None) -> np.ndarray:
     """``log b_k(t)`` summed over frames, padded per demo: ``(M, T_max, K)``; −∞ where ``groups`` keeps a
-    demonstration off a component."""
+    demonstration off a component. Plain numpy (the reference of :func:`padded_emissions`)."""
     lengths = np.diff(offsets)
     n_components = means.shape[0]
     padded = np.zeros((len(lengths), lengths.max(), n_components))
@@ -364,15 +384,20 @@ def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple[n
     if previous is None and np.any(dead):
         raise NotEnoughData(f"initialization left component(s) {np.flatnonzero(dead).tolist()} without samples")
     live = np.where(dead[:, None], 1.0, weights)           # dead rows get dummy weights, restored below
-    n_frames = by_frame.shape[0]
-    means = np.empty((n_components, n_frames, 8))
-    covariances = np.empty((n_components, n_frames, 7, 7))
-    for p in range(n_frames):
-        # a cold start converges fully; a warm start needs a few Gauss–Newton steps per M-step
-        initial = None if previous is None else previous[0][:, p]
-        iterations = 100 if previous is None else karcher_iterations
-        means[:, p] = gaussian.karcher_means(by_frame[p], live, initial, iterations, warn=previous is None)
-        covariances[:, p] = gaussian.weighted_covariances(by_frame[p], means[:, p], live, regularization)
+    if previous is None:
+        # a cold start converges fully (once per learning: plain numpy)
+        n_frames = by_frame.shape[0]
+        means = np.empty((n_components, n_frames, 8))
+        covariances = np.empty((n_components, n_frames, 7, 7))
+        for p in range(n_frames):
+            means[:, p] = gaussian.karcher_means(by_frame[p], live, None, 100)
+            covariances[:, p] = gaussian.weighted_covariances(by_frame[p], means[:, p], live, regularization)
+    else:
+        # a warm start needs a few Gauss–Newton steps per M-step: gaussian.karcher_means and
+        # weighted_covariances compiled (their skipped-weight floor and steps)
+        means, covariances = em_kernel.components(by_frame, np.ascontiguousarray(live), previous[0],
+                                                  gaussian.WEIGHT_FLOOR, karcher_iterations,
+                                                  np.asarray(regularization, dtype=float))
     if previous is not None and np.any(dead):
         warnings.warn(f"component(s) {np.flatnonzero(dead).tolist()} received no weight; kept their parameters",
                       LearningWarning, stacklevel=3)

@@ -156,10 +156,14 @@ def karcher_means(points: np.ndarray, weights: np.ndarray, initial: np.ndarray |
     return means
 
 
+WEIGHT_FLOOR = 1e-12
+"""Weights below this fraction of their row's largest are skipped by the weighted means and covariances."""
+
+
 class _WeightedPairs:
     """The (component, sample) pairs of a ``(K, N)`` weight table that matter, grouped by component."""
 
-    def __init__(self, weights: np.ndarray, relative_floor: float = 1e-12) -> None:
+    def __init__(self, weights: np.ndarray, relative_floor: float = WEIGHT_FLOOR) -> None:
         weights = np.asarray(weights, dtype=float)
         weights = weights / weights.sum(axis=1, keepdims=True)
         self.component, self.sample = np.nonzero(weights >= relative_floor * weights.max(axis=1, keepdims=True))
