@@ -9,7 +9,8 @@ with ``replan=None`` (Alg. 2: the world is observed before the skill only) and w
 object is moved by 3–5 cm in a random horizontal direction (a scripted push: its pose is set, its velocity
 zeroed). Success is the skill's predicate (grasped and lifted, the arm touching nothing else and no joint at
 its limit during the skill). The perception noise is the cell's default
-(1 cm, 3°) unless ``--noise 0``.
+(``PerceptionNoise()``: 1 cm, 3° per observation, 3 mm, 1° per placement) with ``--noise`` as the
+per-observation position RMS, or none with ``--noise 0``.
 
 Run: ``python bench/disturbance.py REPORT [--trials 20] [--hz 10] [--noise 0.01] [--video DIR]`` with a
 report of ``skillseq demo`` (skills and trial_inputs.json). Prints a markdown table; never asserts.
@@ -28,7 +29,7 @@ import numpy as np
 from skillseq import ReplanOptions, Skill, Task, execute
 from skillseq.sim.demonstrator import ScriptedDemonstrator
 from skillseq.sim.environment import SimEnvironment
-from skillseq.sim.perception import ORIENTATION_NOISE
+from skillseq.sim.perception import PerceptionNoise
 from skillseq.sim.predicates import skill_succeeded
 
 PUSH_AT = 0.35          # fraction of the planned skill after which the object is pushed
@@ -67,8 +68,8 @@ def trial(skill: Skill, name: str, obj: str, instance: str, final: int, seed: in
     if not ready:
         return {"success": False, "reason": ready.reason, "latencies": []}
     start_objects = {o: demonstrator.cell.object_pose(o) for o in ("cap", "peg")}
-    env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=seed, position_noise=noise,
-                              orientation_noise=ORIENTATION_NOISE if noise > 0 else 0.0)
+    perception = PerceptionNoise(position=noise) if noise > 0 else PerceptionNoise.none()
+    env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=seed, noise=perception)
     state = env.observe()
     means, _ = skill.global_gaussians(state)
     goal = means[final]

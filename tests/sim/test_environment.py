@@ -8,11 +8,12 @@ import pytest
 from skillseq.execution import Environment, Reference, TrackResult
 from skillseq.sim.demonstrator import ScriptedDemonstrator, generate_demonstrations
 from skillseq.sim.environment import SimEnvironment
+from skillseq.sim.perception import PerceptionNoise
 from skillseq.sim.predicates import grasped_and_lifted
 
 
 def test_sim_environment_implements_the_execution_protocol():
-    env = SimEnvironment(seed=0, position_noise=0.0, orientation_noise=0.0)
+    env = SimEnvironment(seed=0, noise=PerceptionNoise.none())
     assert isinstance(env, Environment)
     start = env.cell.robot_state()
     poses = np.repeat(start[None], 10, axis=0)
@@ -35,7 +36,7 @@ def test_observe_returns_state_with_noisy_objects():
     np.testing.assert_allclose(state.robot, env.cell.robot_state())
     error = np.linalg.norm(state.objects["cap"][:3] - env.cell.object_pose("cap")[:3])
     assert 0 < error < 0.05
-    exact = SimEnvironment(seed=4, cap_state="standing", position_noise=0.0, orientation_noise=0.0)
+    exact = SimEnvironment(seed=4, cap_state="standing", noise=PerceptionNoise.none())
     np.testing.assert_allclose(exact.observe().objects["cap"], exact.cell.object_pose("cap"), atol=1e-12)
 
 
@@ -97,8 +98,8 @@ def test_bad_requests_to_the_cell_raise_sim_errors():
 def test_tracking_until_a_sample_and_then_the_rest_is_tracking_the_whole():
     """Closed-loop execution hands over at a sample: tracking samples 0..n and then a reference starting at
     sample n reaches the same states as one call (same interpolation, same feed-forward)."""
-    whole = SimEnvironment(seed=0, position_noise=0.0, orientation_noise=0.0)
-    split = SimEnvironment(seed=0, position_noise=0.0, orientation_noise=0.0)
+    whole = SimEnvironment(seed=0, noise=PerceptionNoise.none())
+    split = SimEnvironment(seed=0, noise=PerceptionNoise.none())
     poses = np.repeat(whole.cell.robot_state()[None], 20, axis=0)
     poses[:, 0] += 0.04 * np.sin(np.linspace(0.0, np.pi / 2, 20))
     poses[:, 2] += np.linspace(0.0, 0.03, 20)

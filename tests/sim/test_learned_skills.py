@@ -14,6 +14,7 @@ import pytest
 import skillseq as ss
 from skillseq.sim.demonstrator import ScriptedDemonstrator, generate_demonstrations
 from skillseq.sim.environment import SimEnvironment
+from skillseq.sim.perception import PerceptionNoise
 from skillseq.sim.predicates import skill_succeeded
 
 
@@ -24,8 +25,7 @@ def test_learned_pick_picks_the_peg_from_a_new_state():
     assert demonstrator.prepare("pick", "peg", np.random.default_rng(12_345))
     start = {name: demonstrator.cell.object_pose(name) for name in ("cap", "peg")}
     started_at = demonstrator.cell.time
-    env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=1, position_noise=0.0,
-                              orientation_noise=0.0)
+    env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=1, noise=PerceptionNoise.none())
     state = env.observe()
     means, _ = skill.global_gaussians(state)
     result = ss.execute(ss.Task.compose([skill]), env, goal=means[skill.model.final_components[0]])
@@ -55,7 +55,7 @@ def test_task2_succeeds_9_of_10_with_the_papers_perception_noise(experiment):
 
 @pytest.mark.slow
 def test_every_sequence_succeeds_9_of_10_with_5_mm_perception_noise(experiment):
-    result = experiment(position_noise=0.005, orientation_noise=np.deg2rad(1.5))
+    result = experiment(noise=PerceptionNoise.per_observation(0.005, np.deg2rad(1.5)))
     print(result.markdown)
     for sequence in ("a1", "a1'", "a2", "a2'"):
         successes, trials = result.successes(sequence)

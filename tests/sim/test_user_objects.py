@@ -11,6 +11,7 @@ import pytest
 import skillseq as ss
 from skillseq.errors import SimError, SkillseqWarning
 from skillseq.sim.environment import SimEnvironment
+from skillseq.sim.perception import PerceptionNoise
 from skillseq.sim.scene import CellObject
 
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
@@ -25,7 +26,7 @@ def test_fixed_objects_and_frames_are_observed_where_placed_and_free_ones_fall_a
                CellObject("tool", (0.42, 0.1, 0.12) + IDENTITY, shape="mjcf", free=True,
                           mjcf='<geom type="box" size="0.03 0.01 0.01" density="600"/>'
                                '<site name="tip" pos="0.03 0 0"/>')]
-    env = SimEnvironment(seed=0, objects=objects, position_noise=0.0, orientation_noise=0.0)
+    env = SimEnvironment(seed=0, objects=objects, noise=PerceptionNoise.none())
     assert env.cell.object_names == ("cap", "peg", "valve", "target", "block", "tool")
     state = env.observe()
     np.testing.assert_allclose(state.objects["valve"], (0.55, 0.25, 0.15) + TURNED, atol=1e-12)
@@ -75,7 +76,7 @@ def test_from_state_places_objects_and_brings_the_robot_to_the_state():
     state = ss.State(robot=robot, objects={"cap": [0.5, 0.05, 0.065, 1, 0, 0, 0],
                                            "valve": [0.55, 0.25, 0.15, 1, 0, 0, 0], "goal": [0.6, 0, 0.3, 1, 0, 0, 0]})
     valve = CellObject("valve", (0, 0, 0) + IDENTITY, shape="cylinder", size=(0.04, 0.01))
-    env = SimEnvironment.from_state(state, objects=[valve], position_noise=0.0, orientation_noise=0.0)
+    env = SimEnvironment.from_state(state, objects=[valve], noise=PerceptionNoise.none())
     seen = env.observe()
     assert np.linalg.norm(seen.robot[:3] - robot[:3]) < 0.005
     assert abs(seen.robot[7] - 0.08) < 0.002
@@ -90,7 +91,7 @@ def test_from_state_places_objects_and_brings_the_robot_to_the_state():
 
 
 def test_a_gripper_reference_beyond_the_hand_is_reported_as_clamped():
-    env = SimEnvironment(seed=0, position_noise=0.0, orientation_noise=0.0)
+    env = SimEnvironment(seed=0, noise=PerceptionNoise.none())
     reference = np.repeat(env.cell.robot_state()[None], 5, axis=0)
     with warnings.catch_warnings():
         warnings.simplefilter("error", SkillseqWarning)

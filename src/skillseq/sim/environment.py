@@ -23,7 +23,7 @@ from skillseq.sim.cell import Cell
 from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, ImpedanceController, ImpedanceGains, StepHook,
                                      track)
 from skillseq.sim.demonstrator import Waypoint, min_jerk_reference
-from skillseq.sim.perception import ORIENTATION_NOISE, POSITION_NOISE, Inspection, Perception
+from skillseq.sim.perception import Inspection, Perception, PerceptionNoise
 from skillseq.sim.predicates import Verdict, task_succeeded
 from skillseq.sim.scene import DEFAULT_LAYOUT, CapState, CellLayout, CellObject, InitialState, sample_initial_state
 from skillseq.state import State
@@ -41,7 +41,8 @@ class SimEnvironment:
         seed: seeds the initial state (when ``initial`` is None) and the perception noise.
         cap_state, defective: fix the sampled cap's state / defect flag (random when None).
         initial: an explicit :class:`InitialState` instead of a sampled one.
-        position_noise, orientation_noise: RMS perception errors in m and rad (0 for ground truth).
+        noise: the perception model (:class:`~skillseq.sim.perception.PerceptionNoise`; default: persistent
+            3 mm, 1° per placement plus 1 cm, 3° per observation; ``PerceptionNoise.none()`` for ground truth).
         gains: impedance gains of the controller.
         hook: called with the cell after every physics step (e.g. ``VideoRecorder.callback``).
         objects: the user's objects and frames (:class:`~skillseq.sim.scene.CellObject`), observed with the
@@ -50,34 +51,33 @@ class SimEnvironment:
 
     def __init__(self, seed: int = 0, cap_state: CapState | str | None = None, defective: bool | None = None,
                  initial: InitialState | None = None, layout: CellLayout = DEFAULT_LAYOUT,
-                 position_noise: float = POSITION_NOISE, orientation_noise: float = ORIENTATION_NOISE,
-                 gains: ImpedanceGains | None = None, hook: StepHook | None = None,
+                 noise: PerceptionNoise = PerceptionNoise(), gains: ImpedanceGains | None = None,
+                 hook: StepHook | None = None,
                  objects: Sequence[CellObject] = ()):
         self.cell = Cell(layout, tuple(objects))
         self.controller = ImpedanceController(self.cell, gains)
         self.hook = hook
         rng = np.random.default_rng(seed)
-        self.perception = Perception(self.cell, rng, position_noise, orientation_noise)
+        self.perception = Perception(self.cell, rng, noise)
         self.cell.reset(initial if initial is not None else
                         sample_initial_state(rng, layout, cap_state=cap_state, defective=defective))
 
     @classmethod
     def wrap(cls, cell: Cell, controller: ImpedanceController | None = None, seed: int = 0,
-             position_noise: float = POSITION_NOISE, orientation_noise: float = ORIENTATION_NOISE,
-             hook: StepHook | None = None) -> SimEnvironment:
+             noise: PerceptionNoise = PerceptionNoise(), hook: StepHook | None = None) -> SimEnvironment:
         """An environment around an existing, already reset ``cell`` (e.g. one a scripted
         demonstrator has brought into a skill's precondition), without resetting it."""
         env = cls.__new__(cls)
         env.cell = cell
         env.controller = controller or ImpedanceController(cell)
         env.hook = hook
-        env.perception = Perception(cell, np.random.default_rng(seed), position_noise, orientation_noise)
+        env.perception = Perception(cell, np.random.default_rng(seed), noise)
         return env
 
     @classmethod
     def from_state(cls, state: State, objects: Sequence[CellObject] = (), seed: int = 0,
-                   position_noise: float = POSITION_NOISE, orientation_noise: float = ORIENTATION_NOISE,
-                   hook: StepHook | None = None, move_duration: float = 2.0) -> SimEnvironment:
+                   noise: PerceptionNoise = PerceptionNoise(), hook: StepHook | None = None,
+                   move_duration: float = 2.0) -> SimEnvironment:
         """The cell set up in ``state``: the cap and the peg where ``state.objects`` puts them (where ``seed``
         draws them otherwise), every other object of the state added as a bare frame unless ``objects``
         describes it (the objects' poses are taken from the state), and the robot brought to ``state.robot``
@@ -106,8 +106,7 @@ class SimEnvironment:
         if "peg" in state.objects:
             initial.peg_pose = np.array(state.objects["peg"], dtype=float)
         initial.gripper_width = float(np.clip(state.robot[7], 0.0, GRIPPER_OPEN))
-        env = cls(seed=seed, initial=initial, position_noise=position_noise, orientation_noise=orientation_noise,
-                  hook=hook, objects=placed)
+        env = cls(seed=seed, initial=initial, noise=noise, hook=hook, objects=placed)
         env.move_to(state.robot, move_duration)
         return env
 
@@ -130,7 +129,7 @@ class SimEnvironment:
         return State(robot=self.cell.robot_state(), objects=self.perception.object_poses())
 
     def inspect(self) -> Inspection:
-        """The cap's state and defect flag, as the inspection station reports them."""
+        """The cap's state (classified from an observed cap pose) and defect flag, as the inspection reports them."""
         return self.perception.inspect_cap()
 
     def track(self, reference: Reference | np.ndarray, dt: float = REFERENCE_DT, settle: float = 0.0,
