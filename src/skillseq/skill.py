@@ -11,6 +11,7 @@ modified Viterbi with only the first and last observation (eq. (3)) → Riemanni
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -80,6 +81,9 @@ class Skill(archive.Archived):
     info: dict = field(default_factory=dict)
     training: LearningResult | None = field(default=None, repr=False)
     conditions: ConditionModels | None = field(default=None, repr=False)
+    learning_seconds: tuple[float, float] | None = field(default=None, repr=False)
+    """Wall-clock seconds (t(Θ), t(Γ)) :meth:`learn` took for the TP-HSMM and for the condition models
+    (None for a loaded or hand-built skill; not saved)."""
 
     def __post_init__(self) -> None:
         validation.text(self.name, "Skill.name", empty=False)
@@ -132,6 +136,7 @@ class Skill(archive.Archived):
         if n_components is not None:  # a chosen K is not checked: the BIC chose it
             plausibility.check_components(n_components, sum(demo.n_samples for demo in demonstrations),
                                           f"skill '{name}'", stacklevel=2)
+        start = time.perf_counter()
         local_points = [local_trajectories(demo, frames) for demo in demonstrations]
         training = learn_tphsmm(local_points, frames, n_components, seed=seed, branches=branches, skill_name=name,
                                 options=options, on_iteration=on_iteration)
@@ -145,11 +150,15 @@ class Skill(archive.Archived):
             info["branch_candidates"] = [candidate.as_dict() for candidate in selection.candidates]
         if training.component_scores:
             info["component_bic"] = [[k, score] for k, score in training.component_scores]
+        theta_seconds = time.perf_counter() - start
+        start = time.perf_counter()
         conditions = learn_conditions([demo.state_at(0) for demo in demonstrations],
                                       [demo.state_at(-1) for demo in demonstrations],
                                       [sequence[0] for sequence in training.sequences],
                                       [sequence[-1] for sequence in training.sequences], frames)
-        return cls(name=name, model=training.model, dt=dt, info=info, training=training, conditions=conditions)
+        seconds = (theta_seconds, time.perf_counter() - start)
+        return cls(name=name, model=training.model, dt=dt, info=info, training=training, conditions=conditions,
+                   learning_seconds=seconds)
 
     def global_gaussians(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """World Gaussians ``(K, 8)``, ``(K, 7, 7)`` of all components for the frames observed in ``state``."""

@@ -23,12 +23,18 @@ from skillseq.sim.predicates import Verdict, task_succeeded
 from skillseq.sim.scene import DEFAULT_LAYOUT, CapState, CellLayout, sample_initial_state
 
 
+def task_for(defective: bool) -> str:
+    """The task a cap calls for: Task-1 ('task1': onto the peg) for a good cap, Task-2 ('task2': into the
+    container) for a defective one."""
+    return "task2" if defective else "task1"
+
+
 def sequence_for(cap_state: CapState, defective: bool) -> str:
-    """Name of the skill sequence (key of ``TASK_SEQUENCES``) for an inspected cap."""
+    """Name of the skill sequence (key of ``TASK_SEQUENCES``) for an inspected cap: Task-1's a1 or Task-2's
+    a2 (:func:`task_for`) for a standing cap, their ``_flat_left``/``_flat_right`` variants for a lying one."""
     state = CapState(cap_state)
-    if defective:
-        return "a2" if state == CapState.STANDING else f"a2_{state.value}"
-    return "a1" if state == CapState.STANDING else f"a1_{state.value}"
+    base = "a2" if task_for(defective) == "task2" else "a1"
+    return base if state == CapState.STANDING else f"{base}_{state.value}"
 
 
 def task_goal(task: str, layout: CellLayout = DEFAULT_LAYOUT) -> Goal:
