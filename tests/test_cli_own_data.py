@@ -96,12 +96,12 @@ def test_run_executes_a_task_file_in_the_cell_with_the_users_object(files, capsy
     (files / "objects.json").write_text(json.dumps({"box": {"shape": "box", "size": [0.02, 0.02, 0.02]}}))
     assert main(["run", "--task", str(files / "reach.skill").replace(".skill", ".task"), "--state",
                  str(files / "raised.json"), "--objects", str(files / "objects.json"),
-                 "--position-noise", "0", "--orientation-noise", "0"]) == 2  # no such task file yet
+                 "--exact-perception"]) == 2  # no such task file yet
     capsys.readouterr()
     assert main(["compose", str(files / "reach.skill"), "-o", str(files / "reach.task")]) == 0
     capsys.readouterr()
     assert main(["run", "--task", str(files / "reach.task"), "--state", str(files / "raised.json"), "--objects",
-                 str(files / "objects.json"), "--position-noise", "0", "--orientation-noise", "0"]) == 0
+                 str(files / "objects.json"), "--exact-perception"]) == 0
     printed = capsys.readouterr().out
     assert "executed reach in the cell" in printed and "| 0: reach | " in printed
 
@@ -148,7 +148,7 @@ def test_run_closed_loop_from_the_command_line(files, capsys):
     (files / "objects1.json").write_text(json.dumps({"box": {"shape": "box", "size": [0.02, 0.02, 0.02]}}))
     capsys.readouterr()
     common = ["run", "--task", str(files / "reach1.task"), "--state", str(files / "raised1.json"), "--objects",
-              str(files / "objects1.json"), "--position-noise", "0", "--orientation-noise", "0"]
+              str(files / "objects1.json"), "--exact-perception"]
     assert main(common + ["--replan-hz", "5"]) == 0
     assert "executed reach in the cell" in capsys.readouterr().out
     assert main(common + ["--replan-hz", "-1"]) == 2

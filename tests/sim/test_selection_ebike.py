@@ -25,7 +25,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def library() -> ss.SkillLibrary:
     skills = []
-    for spec in experiment.SKILLS:
+    for spec in experiment.SKILL_SPECS:
         demos, _ = experiment.demonstrations(spec, spec.demonstrations, 0, experiment.default_cache_dir())
         skills.append(experiment.learn(spec, demos, 0)[0])
     return ss.SkillLibrary(skills)

@@ -17,7 +17,7 @@ def add_demo(commands) -> None:
     """The ``demo`` command: the main job."""
     demo = commands.add_parser("demo", help="run the main demonstration job and print its tables")
     demo.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    demo.add_argument("--trials", type=int, default=10, help="execution trials per task sequence (default 10)")
+    demo.add_argument("--trials", type=int, default=20, help="execution trials per task sequence (default 20)")
     demo.add_argument("--quick", action="store_true", help="a smoke run: two demonstrations per skill instance, "
                       "one trial per sequence, no single-skill trials in the cell (about two minutes)")
     demo.add_argument("--out", type=Path, default=Path("report"), help="report folder (default ./report)")
@@ -55,8 +55,16 @@ def add_run(commands) -> None:
     tracking_arguments(run)
     run.add_argument("--seed", type=int, default=0, help="seed of the initial state and the perception noise")
     run.add_argument("--video", type=Path, help="write an MP4 of the run here")
-    run.add_argument("--position-noise", type=float, help="perception noise RMS in metres (default 0.01)")
-    run.add_argument("--orientation-noise", type=float, help="perception noise RMS in radians (default 3°)")
+    run.add_argument("--position-noise", type=float, help="perception error per observation, RMS in metres "
+                     "(default 0.01)")
+    run.add_argument("--orientation-noise", type=float, help="perception error per observation, RMS in radians "
+                     "(default 3°)")
+    run.add_argument("--persistent-position-noise", type=float, help="perception error drawn once per object "
+                     "placement, RMS in metres (default 0.003)")
+    run.add_argument("--persistent-orientation-noise", type=float, help="perception error drawn once per object "
+                     "placement, RMS in radians (default 1°)")
+    run.add_argument("--exact-perception", action="store_true", help="observe the objects' true poses (no "
+                     "perception error of either part)")
     run.add_argument("--replan-hz", type=float, help="with --task: re-observe and re-plan this often while a skill "
                      "runs (closed loop, docs/realtime.md); default: re-observe between skills only (Alg. 2)")
     run.add_argument("--replan-threshold", type=float, default=ReplanOptions.threshold,
@@ -111,7 +119,7 @@ def _run(arguments: argparse.Namespace) -> int:
     except ModuleNotFoundError as exc:
         raise InvalidInput(f"run needs the simulator: pip install 'skillseq[sim]' ({exc})") from None
     record = run_trial(arguments.report, arguments.sequence, arguments.seed, video=arguments.video,
-                       position_noise=arguments.position_noise, orientation_noise=arguments.orientation_noise)
+                       noise=_perception_noise(arguments))
     state = f"{record.cap_state} {'defective' if record.defective else 'good'} cap"
     print(f"{record.sequence} from seed {record.seed} ({state}): {'success' if record.success else 'failure'} "
           f"— {record.reason}")
@@ -120,11 +128,35 @@ def _run(arguments: argparse.Namespace) -> int:
     print("| skill | instance | planned branch | success | reason |")
     print("|---|---|---|---|---|")
     for verdict in record.skills:
-        print(f"| {verdict['skill']} | {verdict['instance']} | {verdict.get('branch', '?')} | "
-              f"{'yes' if verdict['success'] else 'no'} | {verdict['reason']} |")
+        print(f"| {verdict.skill} | {verdict.instance} | {verdict.branch} | "
+              f"{'yes' if verdict.success else 'no'} | {verdict.reason} |")
     if record.video:
         print(f"video -> {record.video}")
     return 0 if record.success else 1
+
+
+def _perception_noise(arguments: argparse.Namespace):
+    """The cell's :class:`~skillseq.sim.perception.PerceptionNoise` with the parts the noise flags give."""
+    import dataclasses
+
+    from skillseq.sim.perception import PerceptionNoise
+
+    given = {flag: getattr(arguments, flag) for flag in ("position_noise", "orientation_noise",
+                                                        "persistent_position_noise", "persistent_orientation_noise")
+             if getattr(arguments, flag) is not None}
+    if arguments.exact_perception:
+        if given:
+            raise InvalidInput(f"--exact-perception: no perception error, so not with --{next(iter(given)).replace('_', '-')}")
+        return PerceptionNoise.none()
+    flags = {"position": "position_noise", "orientation": "orientation_noise",
+             "persistent_position": "persistent_position_noise",
+             "persistent_orientation": "persistent_orientation_noise"}
+    for field, flag in flags.items():
+        value = getattr(arguments, flag)
+        if value is not None and not value >= 0:
+            raise InvalidInput(f"--{flag.replace('_', '-')}: must be a non-negative RMS, got {value}")
+    return dataclasses.replace(PerceptionNoise(), **{field: getattr(arguments, flag) for field, flag in flags.items()
+                                                     if getattr(arguments, flag) is not None})
 
 
 def _run_task(arguments: argparse.Namespace) -> int:
@@ -141,9 +173,7 @@ def _run_task(arguments: argparse.Namespace) -> int:
     state = read_state(arguments.state)
     goal = read_goal(arguments.goal) if arguments.goal is not None else None
     objects = read_objects(arguments.objects) if arguments.objects is not None else []
-    noise = {key: value for key, value in (("position_noise", arguments.position_noise),
-                                           ("orientation_noise", arguments.orientation_noise)) if value is not None}
-    env = SimEnvironment.from_state(state, objects, seed=arguments.seed, **noise)
+    env = SimEnvironment.from_state(state, objects, seed=arguments.seed, noise=_perception_noise(arguments))
     recorder = None
     if arguments.video is not None:
         from skillseq.sim.render import VideoRecorder

@@ -15,9 +15,10 @@ A trial, from its seed:
    differ from it the trial is not executed (the cell's skill predicates are indexed by the rule's instances),
    except in a ``quick`` run (``rule_fallback``), whose two demonstrations per instance leave the condition
    models too narrow to select, which executes the rule's sequence;
-4. where the chosen sequence is not the true one (a wrong inspection or selection) the trial fails with that
-   cause and is not executed (a wrong sequence cannot do the right task: a good cap dropped, a flat cap
-   grasped from the top);
+4. where the chosen sequence is not the true one the trial fails with the cause named and is not executed (a
+   wrong sequence cannot do the right task: a good cap dropped, a flat cap grasped from the top): first an
+   inspection whose rule is not the true state's ("inspection: …"), then a selection that differs from the
+   rule ("selection differs from the rule");
 5. otherwise executes the composed sub-sequences with Alg. 2 (:func:`skillseq.execute`), judging every skill
    by its predicate after holding its last sample :data:`skillseq.sim.demonstrator.SETTLE` s, and the task by
    its predicate; the first failed skill names the failure cause.
@@ -291,13 +292,13 @@ def run_trial_job(job: TrialJob) -> TrialRecord:
     try:
         if rule_sequence is None:
             raise _NotExecuted("the inspection does not recognize the cap's state", "inspection: cap not recognized")
+        if rule_sequence != true_sequence:
+            raise _NotExecuted(f"the inspection ({inspection.cap_state.value}, "
+                               f"{'defective' if inspection.defective else 'good'}) calls for {rule_sequence}, the "
+                               f"true state for {true_sequence}", f"inspection: {rule_sequence} for {true_sequence}")
         if chosen is None:
             raise _NotExecuted(f"selected {'·'.join(selected) or 'no sequence'}, the rule {'·'.join(rule)}",
                                "selection differs from the rule")
-        if chosen != true_sequence:
-            raise _NotExecuted(f"chose {chosen}, the true state calls for {true_sequence} (inspected "
-                               f"{inspection.cap_state.value}, {'defective' if inspection.defective else 'good'})",
-                               f"inspection: {chosen} chosen for {true_sequence}")
         # 5. execution
         offset = 0
         for task_name in SEQUENCES[paper_sequence(chosen)]:
