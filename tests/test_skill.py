@@ -98,14 +98,14 @@ def test_bad_skill_files_are_refused(two_way, tmp_path):
         ss.Skill.load(tmp_path / "missing.skill")
     # a well-formed archive whose content is not a valid model
     from skillseq import archive
-    header, arrays = archive.read_archive(good, "skill", 1)
+    header, arrays = archive.read_archive(good, "skill", ss.skill.FILE_VERSION)
     user_header = {k: v for k, v in header.items() if k not in archive.RESERVED_KEYS}
     arrays["model/exit"] = np.ones_like(arrays["model/exit"])
-    archive.write_archive(tmp_path / "bad.skill", "skill", 1, user_header, arrays)
+    archive.write_archive(tmp_path / "bad.skill", "skill", ss.skill.FILE_VERSION, user_header, arrays)
     with pytest.raises(InvalidModelFile, match="sum to"):
         ss.Skill.load(tmp_path / "bad.skill")
-    archive.write_archive(tmp_path / "newer.skill", "skill", 2, user_header, arrays)
-    with pytest.raises(InvalidModelFile, match="version 2"):
+    archive.write_archive(tmp_path / "newer.skill", "skill", ss.skill.FILE_VERSION + 1, user_header, arrays)
+    with pytest.raises(InvalidModelFile, match=f"version {ss.skill.FILE_VERSION + 1}"):
         ss.Skill.load(tmp_path / "newer.skill")
 
 

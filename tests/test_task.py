@@ -167,13 +167,13 @@ def test_bad_task_files_are_refused(task, tmp_path):
         ss.Task.load(truncated)
     with pytest.raises(InvalidModelFile, match="expected a 'task' file"):
         ss.Task.load(task.skills[0].save(tmp_path / "grasp.skill"))
-    header, arrays = archive.read_archive(good, "task", 1)
+    header, arrays = archive.read_archive(good, "task", ss.task.FILE_VERSION)
     user = {k: v for k, v in header.items() if k not in archive.RESERVED_KEYS}
     renamed = {**user, "skills": [dict(user["skills"][0], name="other"), user["skills"][1]]}
-    archive.write_archive(tmp_path / "renamed.task", "task", 1, renamed, arrays)
+    archive.write_archive(tmp_path / "renamed.task", "task", ss.task.FILE_VERSION, renamed, arrays)
     with pytest.raises(InvalidModelFile, match="renamed.task: provenance of component 0"):
         ss.Task.load(tmp_path / "renamed.task")
-    archive.write_archive(tmp_path / "partial.task", "task", 1, {k: v for k, v in user.items() if k != "options"},
+    archive.write_archive(tmp_path / "partial.task", "task", ss.task.FILE_VERSION, {k: v for k, v in user.items() if k != "options"},
                           arrays)
     with pytest.raises(InvalidModelFile, match="lacks the field 'options'"):
         ss.Task.load(tmp_path / "partial.task")

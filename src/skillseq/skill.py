@@ -21,6 +21,7 @@ from skillseq import archive, plausibility, validation
 from skillseq.demonstration import Demonstration
 from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile, UnknownFrame
 from skillseq.geometry import frames as frame_ops
+from skillseq.geometry.velocity import tangent_velocities
 from skillseq.models.conditions import ConditionModels, conditions_from_record, conditions_to_record, learn_conditions
 from skillseq.models.learning import LearningOptions, LearningResult, learn_tphsmm
 from skillseq.models.tphsmm import TPHSMM, model_from_record, model_to_record
@@ -31,7 +32,9 @@ from skillseq.planning.viterbi import Segment
 from skillseq.state import RESERVED_FRAMES, State, as_state
 
 FILE_KIND = "skill"
-FILE_VERSION = 1
+FILE_VERSION = 2
+"""Version 2 adds the model's ``velocities`` flag and, when true, its velocity arrays (docs/file-formats.md);
+version 1 files (no velocity features) are read as they are."""
 MAX_COMPONENTS = 10_000
 """Most components K a skill may be learned with (the paper uses at most 28)."""
 
@@ -138,8 +141,11 @@ class Skill(archive.Archived):
                                           f"skill '{name}'", stacklevel=2)
         start = time.perf_counter()
         local_points = [local_trajectories(demo, frames) for demo in demonstrations]
+        velocities = None
+        if isinstance(options, LearningOptions) and options.velocities:
+            velocities = [local_velocities(points, dt) for points in local_points]
         training = learn_tphsmm(local_points, frames, n_components, seed=seed, branches=branches, skill_name=name,
-                                options=options, on_iteration=on_iteration)
+                                options=options, on_iteration=on_iteration, local_velocities=velocities)
         selection = training.branches
         info = {"n_demonstrations": len(demonstrations),
                 "n_components_requested": None if n_components is None else int(n_components),
@@ -261,7 +267,7 @@ class Skill(archive.Archived):
         plan = self.plan(state, goal, horizon, restrict_final, condition_on_goal)
         if not isinstance(tracking, TrackingOptions):
             raise InvalidInput(f"tracking: expected a TrackingOptions, got {type(tracking).__name__}")
-        result = lqt.track(plan.means, plan.covariances, state.robot, dt=self.dt, options=tracking)
+        result = lqt.track(start=state.robot, dt=self.dt, options=tracking, **plan.tracking_targets)
         plausibility.check_speeds(result.states, self.dt, f"skill '{self.name}': reproduction over {plan.horizon} steps",
                                   stacklevel=2)
         return Reproduction(components=plan.path, segments=plan.segments, states=result.states,
@@ -316,6 +322,13 @@ def _checked_demonstrations(demonstrations: object) -> tuple[Demonstration, ...]
 def local_trajectories(demo: Demonstration, frames: Sequence[str]) -> np.ndarray:
     """The demonstration seen from each frame at its start: ``f_{X_p}⁻¹(ξ_t)``, shape ``(T, P, 8)`` (docs/theory.md §6.2)."""
     return np.stack([frame_ops.to_local(demo.frame_pose(name, 0), demo.robot) for name in frames], axis=1)
+
+
+def local_velocities(local_points: np.ndarray, dt: float) -> np.ndarray:
+    """Velocities ``(T, P, 7)`` of a demonstration seen from each frame (``local_points (T, P, 8)`` of
+    :func:`local_trajectories`): :func:`skillseq.geometry.velocity.tangent_velocities` per frame, which is
+    ``A_pᵀ`` times the world velocity (docs/theory.md §6.7)."""
+    return np.stack([tangent_velocities(local_points[:, p], dt) for p in range(local_points.shape[1])], axis=1)
 
 
 def _checked_frames(frames: Sequence[str], demonstrations: Sequence[Demonstration], n_components: int | None,

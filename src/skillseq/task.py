@@ -36,7 +36,8 @@ from skillseq.skill import Skill
 from skillseq.state import State, as_state
 
 FILE_KIND = "task"
-FILE_VERSION = 1
+FILE_VERSION = 2
+"""Version 2: its skills are skill records of version 2 (docs/file-formats.md); version 1 files are read as they are."""
 JUNCTION_ARRAYS = ("final", "initial", "costs", "log_weights")
 """The arrays of a :class:`Junction` in a task file (``junctions/<n>/<name>``)."""
 

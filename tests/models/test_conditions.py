@@ -126,21 +126,21 @@ def test_skill_files_carry_the_conditions(two_way, tmp_path):
     k = int(skill.model.final_components[0])
     np.testing.assert_array_equal(loaded.conditions.effect[k]["r"]["cap"].covariance,
                                   skill.conditions.effect[k]["r"]["cap"].covariance)
-    header, arrays = archive.read_archive(tmp_path / "grasp.skill", "skill", 1)
+    header, arrays = archive.read_archive(tmp_path / "grasp.skill", "skill", ss.skill.FILE_VERSION)
     user_header = {key: value for key, value in header.items() if key not in archive.RESERVED_KEYS}
     bad = dict(arrays)
     bad["conditions/final/covariances"] = -bad["conditions/final/covariances"]
-    archive.write_archive(tmp_path / "bad.skill", "skill", 1, user_header, bad)
+    archive.write_archive(tmp_path / "bad.skill", "skill", ss.skill.FILE_VERSION, user_header, bad)
     with pytest.raises(InvalidModelFile, match=r"bad.skill: final\[\d+\]\['cap'\]: covariance is not symmetric positive"):
         ss.Skill.load(tmp_path / "bad.skill")
     rows = user_header["conditions"]["precondition"]
     wrong = {**user_header, "conditions": {**user_header["conditions"], "precondition": [[99 + k, p] for k, p in rows]}}
-    archive.write_archive(tmp_path / "wrong.skill", "skill", 1, wrong, arrays)
+    archive.write_archive(tmp_path / "wrong.skill", "skill", ss.skill.FILE_VERSION, wrong, arrays)
     moved = sorted({99 + k for k, _ in rows})
     with pytest.raises(InvalidModelFile, match=re.escape(f"preconditions exist for components {moved}")):
         ss.Skill.load(tmp_path / "wrong.skill")
     twice = {**user_header, "conditions": {**user_header["conditions"], "precondition": [rows[0]] * len(rows)}}
-    archive.write_archive(tmp_path / "twice.skill", "skill", 1, twice, arrays)
+    archive.write_archive(tmp_path / "twice.skill", "skill", ss.skill.FILE_VERSION, twice, arrays)
     with pytest.raises(InvalidModelFile, match=r"twice.skill: conditions.precondition\[1\]: the key .* appears twice"):
         ss.Skill.load(tmp_path / "twice.skill")
     bare = ss.Skill(name="bare", model=skill.model)

@@ -95,6 +95,10 @@ class LearningOptions:
             allowed).
         feature_scaling: ``"column"`` or ``"block"``, how the k-means++ features of ``initialization="kmeans"``
             are scaled (:func:`skillseq.models.initialization.sample_features`).
+        velocities: learn every factor as a joint Gaussian of the pose and its velocity (the tangent
+            bundle, docs/theory.md §6.7; the reproduction then tracks velocity targets too). False (default)
+            is the paper's position-only model.
+        velocity_regularization: variance floor ``(7,)`` of the velocity block, (m/s)² and (S³-rad/s)².
     """
 
     max_iterations: int = 100
@@ -103,6 +107,8 @@ class LearningOptions:
     min_duration_std: float = DEFAULT_MIN_DURATION_STD
     initialization: str = "branches"
     feature_scaling: str = "column"
+    velocities: bool = False
+    velocity_regularization: np.ndarray = field(default_factory=lambda: gaussian.VELOCITY_REGULARIZATION.copy())
 
     def __post_init__(self) -> None:
         validation.integer(self.max_iterations, "max_iterations", 1, MAX_ITERATIONS)
@@ -118,12 +124,18 @@ class LearningOptions:
             raise InvalidInput(f"initialization: expected one of {list(INITIALIZATIONS)}, got {self.initialization!r}")
         if not isinstance(self.feature_scaling, str) or self.feature_scaling not in FEATURE_SCALINGS:
             raise InvalidInput(f"feature_scaling: expected one of {list(FEATURE_SCALINGS)}, got {self.feature_scaling!r}")
+        object.__setattr__(self, "velocities", validation.flag(self.velocities, "velocities"))
+        velocity_floor = validation.as_array(self.velocity_regularization, "velocity_regularization", (7,), ndim=1)
+        if np.any(velocity_floor < floor):
+            raise InvalidInput(f"velocity_regularization: expected 7 variance floors >= {floor:g}, got "
+                               f"{velocity_floor.tolist()}")
+        object.__setattr__(self, "velocity_regularization", velocity_floor)
 
 
 
 def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_components: int | None = None, *,
                  seed: int = 0, branches: int | None = None, options: LearningOptions = LearningOptions(),
-                 skill_name: str = "",
+                 skill_name: str = "", local_velocities: Sequence[np.ndarray] | None = None,
                  on_iteration: Callable[[int, float], None] | None = None) -> LearningResult:
     """Learn Θ from demonstrations already expressed in every frame.
 
@@ -135,6 +147,9 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         branches: number of skill instances B; None finds it from the demonstrations' end poses
             (:func:`skillseq.models.model_selection.find_branches`). B = 1 selects k-bins.
         options: EM's limits, the variance floors and the multi-branch initialization.
+        local_velocities: per demonstration, ``(T_m, P, 7)``: the velocity of sample t seen from frame p
+            (:func:`skillseq.geometry.velocity.tangent_velocities` of the local points); needed when
+            ``options.velocities``.
         on_iteration: called with (iteration, log-likelihood) after each E-step (progress display).
     Raises:
         InvalidInput: an option of the wrong type or out of range, naming it.
@@ -170,9 +185,16 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
                             f"the {n_components} components (k-bins needs one sample per component)")
     stacked = np.concatenate(local_points)                              # (N, P, 8)
     by_frame = np.ascontiguousarray(np.swapaxes(stacked, 0, 1))           # (P, N, 8)
+    velocities = None
+    if options.velocities:
+        if local_velocities is None or len(local_velocities) != len(local_points) or any(
+                np.shape(v) != np.shape(x)[:2] + (7,) for v, x in zip(local_velocities, local_points)):
+            raise InvalidInput("local_velocities: options.velocities needs one (T_m, P, 7) array per demonstration")
+        velocities = _Velocities(np.ascontiguousarray(np.swapaxes(np.concatenate(local_velocities), 0, 1)),
+                                 options.velocity_regularization)
     offsets = np.concatenate([[0], np.cumsum(lengths)])
     fit = functools.partial(_fit_em, by_frame, lengths, offsets, regularization=regularization,
-                            max_iterations=max_iterations, tol=tol, on_iteration=on_iteration)
+                            max_iterations=max_iterations, tol=tol, on_iteration=on_iteration, velocities=velocities)
     if n_branches > 1 and initialization == "kmeans":
         if n_components is None:
             raise InvalidInput("n_components: initialization='kmeans' needs a given number of components")
@@ -185,12 +207,13 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         em = fit(*_chains(lengths, selection.labels, n_branches, n_components))
         scores = ()
     else:
-        em, scores = _select_components(fit, lengths, selection.labels, n_branches, len(frames))
+        em, scores = _select_components(fit, lengths, selection.labels, n_branches, len(frames),
+                                        parameters_per_factor=_GAUSSIAN_PARAMETERS[velocities is not None])
     if not em.converged:
         warnings.warn(f"EM stopped after {max_iterations} iterations before converging", LearningWarning, stacklevel=2)
     sequences = hmm.viterbi_batch(em.log_emission, lengths, em.init, em.trans)
     model, sequences = _hsmm_from_sequences(sequences, frames, em.means, em.covariances, lengths, min_duration_std,
-                                            skill_name)
+                                            skill_name, em.velocity_means)
     return LearningResult(model=model, log_likelihoods=np.array(em.history), sequences=tuple(sequences),
                           converged=em.converged, branches=selection, component_scores=scores)
 
@@ -204,9 +227,23 @@ SELECTION_ITERATIONS = 10
 """EM iterations of every candidate K before BIC compares them; the chosen one then runs to convergence."""
 
 
+_GAUSSIAN_PARAMETERS = {False: 35, True: 119}
+"""Free parameters of a factor: a 7-dimensional Gaussian (7 + 28), or with velocities a 14-dimensional one (14 + 105)."""
+
+
+@dataclass(frozen=True)
+class _Velocities:
+    """The velocity features of all samples in every frame ``(P, N, 7)`` and their variance floor ``(7,)``."""
+
+    by_frame: np.ndarray
+    regularization: np.ndarray
+
+
 @dataclass(frozen=True)
 class _EM:
-    """The state at the end of EM: Gaussians, Markov chain, log-likelihood history, last emissions."""
+    """The state at the end of EM: Gaussians, Markov chain, log-likelihood history, last emissions.
+
+    With velocity features ``covariances`` are the joint ``(K, P, 14, 14)`` and ``velocity_means`` ``(K, P, 7)``."""
 
     means: np.ndarray
     covariances: np.ndarray
@@ -216,6 +253,7 @@ class _EM:
     converged: bool
     log_emission: np.ndarray
     groups: _Groups
+    velocity_means: np.ndarray | None = None
 
 
 _Groups = "tuple[tuple[np.ndarray, np.ndarray], ...] | None"
@@ -256,7 +294,7 @@ def _chains(lengths: np.ndarray, branch_of_demo: np.ndarray, n_branches: int,
 
 
 def _select_components(fit: Callable[..., _EM], lengths: np.ndarray, branch_of_demo: np.ndarray, n_branches: int,
-                       n_frames: int) -> tuple[_EM, tuple[tuple[int, float], ...]]:
+                       n_frames: int, parameters_per_factor: int = 35) -> tuple[_EM, tuple[tuple[int, float], ...]]:
     """Fit K = B·c for c in :data:`COMPONENTS_PER_BRANCH` (while every demonstration has ≥ K_b samples)
     and keep the lowest BIC (:func:`skillseq.models.model_selection.bic`); returns it and every ``(K, BIC)``."""
     fits, scores = [], []
@@ -268,7 +306,7 @@ def _select_components(fit: Callable[..., _EM], lengths: np.ndarray, branch_of_d
         em = fit(*_chains(lengths, branch_of_demo, n_branches, n_components), iterations=SELECTION_ITERATIONS)
         n_edges = int(np.count_nonzero(em.trans) - np.count_nonzero(np.diag(em.trans)))
         scores.append((n_components, bic(em.history[-1], n_components, n_frames, n_edges,
-                                         int(np.count_nonzero(em.init)), n_samples)))
+                                         int(np.count_nonzero(em.init)), n_samples, parameters_per_factor)))
         fits.append(em)
         if len(scores) >= 3 and scores[-1][1] > scores[-2][1] > scores[-3][1]:
             break
@@ -285,21 +323,22 @@ def _select_components(fit: Callable[..., _EM], lengths: np.ndarray, branch_of_d
 def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labels: np.ndarray | None,
             init: np.ndarray, trans: np.ndarray, groups: _Groups, *, regularization: np.ndarray, max_iterations: int, tol: float,
             on_iteration: Callable[[int, float], None] | None, iterations: int | None = None,
-            start: _EM | None = None) -> _EM:
+            start: _EM | None = None, velocities: _Velocities | None = None) -> _EM:
     """TP-HMM Baum–Welch from hard ``labels (N,)`` and an initial chain (module docstring, step 2), or
     continued from ``start``; at most ``iterations`` E-steps when given (else ``max_iterations`` in all)."""
     n_components = len(init)
     if start is None:
         hard = np.eye(n_components)[labels].T                           # (K, N)
-        means, covariances = _fit_components(by_frame, hard, None, regularization)
+        means, covariances, velocity_means = _fit_components(by_frame, hard, None, regularization, velocities=velocities)
         history = []
     else:
         # ``start`` ended with an M-step (it ran out of iterations): its parameters are the next E-step's
         means, covariances, history = start.means, start.covariances, list(start.history)
+        velocity_means = start.velocity_means
     converged = False
     budget = max_iterations - len(history) if iterations is None else iterations
     for iteration in range(len(history), len(history) + max(budget, 1)):
-        log_emission = padded_emissions(by_frame, means, covariances, offsets, groups)
+        log_emission = padded_emissions(by_frame, means, covariances, offsets, groups, velocities, velocity_means)
         posteriors = hmm.forward_backward(log_emission, lengths, init, trans)
         history.append(float(posteriors.log_likelihood.sum()))
         if on_iteration is not None:
@@ -309,17 +348,22 @@ def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labe
             break
         init, trans = _update_markov_chain(posteriors, init, trans)
         weights = np.concatenate([posteriors.gamma[m, :length] for m, length in enumerate(lengths)]).T  # (K, N)
-        means, covariances = _fit_components(by_frame, weights, (means, covariances), regularization)
+        means, covariances, velocity_means = _fit_components(by_frame, weights, (means, covariances, velocity_means),
+                                                             regularization, velocities=velocities)
     else:
-        log_emission = padded_emissions(by_frame, means, covariances, offsets, groups)
-    return _EM(means, covariances, init, trans, history, converged, log_emission, groups)
+        log_emission = padded_emissions(by_frame, means, covariances, offsets, groups, velocities, velocity_means)
+    return _EM(means, covariances, init, trans, history, converged, log_emission, groups, velocity_means)
 
 
 def padded_emissions(by_frame: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                     offsets: np.ndarray, groups: _Groups = None) -> np.ndarray:
+                     offsets: np.ndarray, groups: _Groups = None, velocities: _Velocities | None = None,
+                     velocity_means: np.ndarray | None = None) -> np.ndarray:
     """``log b_k(t)`` summed over frames, padded per demo: ``(M, T_max, K)``; −∞ where ``groups`` keeps a
     demonstration off a component. Compiled (:func:`skillseq.models.em_kernel.emissions`); the result of
-    :func:`padded_emissions_reference` up to rounding."""
+    :func:`padded_emissions_reference` up to rounding. With velocity features the factors are joint
+    Gaussians of pose and velocity (``covariances (K, P, 14, 14)``), in plain numpy."""
+    if velocities is not None:
+        return padded_emissions_reference(by_frame, means, covariances, offsets, groups, velocities, velocity_means)
     n_demos, n_components = len(offsets) - 1, means.shape[0]
     if groups is None:
         allowed = np.ones((n_demos, n_components), dtype=bool)
@@ -334,7 +378,8 @@ def padded_emissions(by_frame: np.ndarray, means: np.ndarray, covariances: np.nd
 
 
 def padded_emissions_reference(by_frame: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                      offsets: np.ndarray, groups: _Groups = None) -> np.ndarray:
+                               offsets: np.ndarray, groups: _Groups = None, velocities: _Velocities | None = None,
+                               velocity_means: np.ndarray | None = None) -> np.ndarray:
     """``log b_k(t)`` summed over frames, padded per demo: ``(M, T_max, K)``; −∞ where ``groups`` keeps a
     demonstration off a component. Plain numpy (the reference of :func:`padded_emissions`)."""
     lengths = np.diff(offsets)
@@ -350,8 +395,14 @@ def padded_emissions_reference(by_frame: np.ndarray, means: np.ndarray, covarian
         padded[demo, :, component] = -np.inf
     for demos, components in groups:
         rows = np.concatenate([np.arange(offsets[m], offsets[m + 1]) for m in demos])
-        table = sum(gaussian.log_density_table(by_frame[p, rows], means[components, p], covariances[components, p])
-                    for p in range(len(by_frame)))
+        if velocities is None:
+            table = sum(gaussian.log_density_table(by_frame[p, rows], means[components, p], covariances[components, p])
+                        for p in range(len(by_frame)))
+        else:
+            table = sum(gaussian.bundle_log_density_table(by_frame[p, rows], velocities.by_frame[p, rows],
+                                                          means[components, p], velocity_means[components, p],
+                                                          covariances[components, p])
+                        for p in range(len(by_frame)))
         start = 0
         for m in demos:
             padded[m][:lengths[m], components] = table[start:start + lengths[m]]
@@ -371,12 +422,15 @@ def _update_markov_chain(posteriors: hmm.Posteriors, init: np.ndarray, trans: np
     return new_init / new_init.sum(), new_trans
 
 
-def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple[np.ndarray, np.ndarray] | None,
-                    regularization: np.ndarray, karcher_iterations: int = KARCHER_STEPS_PER_M_STEP) -> tuple[np.ndarray, np.ndarray]:
+def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple | None,
+                    regularization: np.ndarray, karcher_iterations: int = KARCHER_STEPS_PER_M_STEP,
+                    velocities: _Velocities | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Weighted Karcher means and covariances of all components in all frames.
 
-    ``by_frame (P, N, 8)``, ``weights (K, N)`` → ``means (K, P, 8)``, ``covariances (K, P, 7, 7)``.
-    A component whose total weight is below 1e-8 keeps its previous parameters (docs/theory.md §6.4).
+    ``by_frame (P, N, 8)``, ``weights (K, N)`` → ``means (K, P, 8)``, ``covariances (K, P, 7, 7)`` and None;
+    with velocities (``(P, N, 7)``) the joint covariances ``(K, P, 14, 14)`` of ``[Log_μ(x); v − v̄]`` and the
+    velocity means ``(K, P, 7)`` (docs/theory.md §6.7). ``previous`` is ``(means, covariances, velocity
+    means)``. A component whose total weight is below 1e-8 keeps its previous parameters (docs/theory.md §6.4).
     """
     n_components = weights.shape[0]
     mass = weights.sum(axis=1)
@@ -384,9 +438,21 @@ def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple[n
     if previous is None and np.any(dead):
         raise NotEnoughData(f"initialization left component(s) {np.flatnonzero(dead).tolist()} without samples")
     live = np.where(dead[:, None], 1.0, weights)           # dead rows get dummy weights, restored below
-    if previous is None:
+    n_frames = by_frame.shape[0]
+    velocity_means = None
+    if velocities is not None:
+        # with velocity features: joint Gaussians of pose and velocity, in plain numpy
+        means = np.empty((n_components, n_frames, 8))
+        covariances = np.empty((n_components, n_frames, 14, 14))
+        velocity_means = np.empty((n_components, n_frames, 7))
+        for p in range(n_frames):
+            initial = None if previous is None else previous[0][:, p]
+            iterations = 100 if previous is None else karcher_iterations
+            means[:, p] = gaussian.karcher_means(by_frame[p], live, initial, iterations, warn=previous is None)
+            velocity_means[:, p], covariances[:, p] = gaussian.weighted_bundle_statistics(
+                by_frame[p], velocities.by_frame[p], means[:, p], live, regularization, velocities.regularization)
+    elif previous is None:
         # a cold start converges fully (once per learning: plain numpy)
-        n_frames = by_frame.shape[0]
         means = np.empty((n_components, n_frames, 8))
         covariances = np.empty((n_components, n_frames, 7, 7))
         for p in range(n_frames):
@@ -402,7 +468,9 @@ def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple[n
         warnings.warn(f"component(s) {np.flatnonzero(dead).tolist()} received no weight; kept their parameters",
                       LearningWarning, stacklevel=3)
         means[dead], covariances[dead] = previous[0][dead], previous[1][dead]
-    return means, covariances
+        if velocity_means is not None:
+            velocity_means[dead] = previous[2][dead]
+    return means, covariances, velocity_means
 
 
 def _segments(sequence: np.ndarray) -> list[tuple[int, int]]:
@@ -414,7 +482,8 @@ def _segments(sequence: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _hsmm_from_sequences(sequences: list[np.ndarray], frames: Sequence[str], means: np.ndarray, covariances: np.ndarray,
-                         lengths: np.ndarray, min_duration_std: float, skill_name: str) -> tuple[TPHSMM, list[np.ndarray]]:
+                         lengths: np.ndarray, min_duration_std: float, skill_name: str,
+                         velocity_means: np.ndarray | None = None) -> tuple[TPHSMM, list[np.ndarray]]:
     """Count initial components, transitions, exits and durations from decoded sequences (docs/theory.md §6.5)."""
     n_components = means.shape[0]
     n_init = np.zeros(n_components)
@@ -439,10 +508,16 @@ def _hsmm_from_sequences(sequences: list[np.ndarray], frames: Sequence[str], mea
     duration_mean = np.array([np.mean(durations[k]) for k in used])
     duration_std = np.sqrt(np.array([np.var(durations[k]) for k in used]) + min_duration_std**2)
     n_frames = len(frames)
+    velocity_fields = {}
+    if velocity_means is not None:       # covariances are the joint ones: split them into the stored blocks
+        velocity_fields = {"factor_velocity_means": velocity_means[used],
+                           "factor_velocity_cross": covariances[used][..., 7:, :7],
+                           "factor_velocity_covariances": covariances[used][..., 7:, 7:]}
+        covariances = covariances[..., :7, :7]
     model = TPHSMM(
         frames=tuple(frames),
         factor_frames=np.tile(np.arange(n_frames), (len(used), 1)),
-        factor_means=means[used], factor_covariances=covariances[used],
+        factor_means=means[used], factor_covariances=covariances[used], **velocity_fields,
         init=n_init[used] / len(sequences),
         trans=n_trans[np.ix_(used, used)] / visits[used, None],
         exit=n_exit[used] / visits[used],

@@ -184,9 +184,10 @@ def _relabelled(labels: np.ndarray) -> np.ndarray:
 
 
 def bic(log_likelihood: float, n_components: int, n_frames: int, n_edges: int, n_initial: int,
-        n_samples: int) -> float:
+        n_samples: int, parameters_per_factor: int = 35) -> float:
     """BIC of a TP-HMM: ``−2 LL + n log N`` with n = 35·K·P Gaussian parameters (7 mean and 28 covariance entries
-    per component and frame) plus the free transition and initial probabilities ``(E − K) + (K_i − 1)``,
-    and N samples."""
-    n_parameters = n_components * n_frames * 35 + max(n_edges - n_components, 0) + max(n_initial - 1, 0)
+    per component and frame; ``parameters_per_factor`` = 119 for a 14-dimensional pose-and-velocity Gaussian)
+    plus the free transition and initial probabilities ``(E − K) + (K_i − 1)``, and N samples."""
+    n_parameters = (n_components * n_frames * parameters_per_factor + max(n_edges - n_components, 0)
+                    + max(n_initial - 1, 0))
     return -2.0 * log_likelihood + n_parameters * np.log(n_samples)

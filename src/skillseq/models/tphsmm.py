@@ -20,6 +20,15 @@ duration_std         (K,)             σ^D in time steps
 mean_length          int              T̄, mean demonstration length in steps (sum over skills if composed)
 provenance           (K,) records     which skill and component each component comes from
 ==================== ================ ==================================================================
+
+A model learned with velocity features (docs/theory.md §6.7) also holds, per factor, the velocity block of
+a joint Gaussian of ``[Log_μ(ξ); ξ̇]`` (None otherwise):
+
+=========================== ================ ===========================================================
+factor_velocity_means       (K, F, 7)        v̄: mean velocity in the frame (body coordinates, m/s, S³-rad/s)
+factor_velocity_cross       (K, F, 7, 7)     Cov(ξ̇, Log_μ(ξ)) in the frame
+factor_velocity_covariances (K, F, 7, 7)     Cov(ξ̇) in the frame
+=========================== ================ ===========================================================
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ import numpy as np
 from skillseq import validation
 from skillseq.errors import InvalidInput, UnknownFrame
 from skillseq.geometry.frames import IDENTITY_POSE, tangent_jacobian
+from skillseq.geometry.frames import to_world as frame_to_world
 from skillseq.models.durations import duration_log_pmf
 from skillseq.state import GLOBAL_FRAME
 from skillseq.stats import gaussian
@@ -71,14 +81,24 @@ class TPHSMM:
     duration_std: np.ndarray
     mean_length: int
     provenance: tuple[Provenance, ...] = field(default=())
+    factor_velocity_means: np.ndarray | None = None
+    factor_velocity_cross: np.ndarray | None = None
+    factor_velocity_covariances: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         k = len(self.init)
+        velocity_fields = [getattr(self, name) is None for name in VELOCITY_ARRAYS]
+        if any(velocity_fields) and not all(velocity_fields):
+            raise InvalidInput(f"TPHSMM: the velocity fields {list(VELOCITY_ARRAYS)} are given together or not at all")
         object.__setattr__(self, "frames", tuple(self.frames))
         if not self.provenance:
             object.__setattr__(self, "provenance", tuple(Provenance(0, "", i) for i in range(k)))
         expected = {"factor_frames": (k, None), "factor_means": (k, None, 8), "factor_covariances": (k, None, 7, 7),
                     "trans": (k, k), "exit": (k,), "duration_mean": (k,), "duration_std": (k,)}
+        if self.has_velocities:
+            f = self.factor_means.shape[1]
+            expected.update({"factor_velocity_means": (k, f, 7), "factor_velocity_cross": (k, f, 7, 7),
+                             "factor_velocity_covariances": (k, f, 7, 7)})
         for name, shape in expected.items():
             value = getattr(self, name)
             if value.ndim != len(shape) or any(s is not None and s != v for s, v in zip(shape, value.shape)):
@@ -89,6 +109,19 @@ class TPHSMM:
             raise InvalidInput(f"TPHSMM.provenance: expected {k} records, got {len(self.provenance)}")
         if np.any(self.factor_frames >= len(self.frames)) or np.any((self.factor_frames < 0).all(axis=1)):
             raise InvalidInput("TPHSMM.factor_frames: every component needs a factor with a frame index < len(frames)")
+
+    @property
+    def has_velocities(self) -> bool:
+        """Whether the factors are joint Gaussians of pose and velocity (docs/theory.md §6.7)."""
+        return self.factor_velocity_means is not None
+
+    @property
+    def factor_joint_covariances(self) -> np.ndarray:
+        """``(K, F, 14, 14)`` the factors' joint covariances of ``[Log_μ(ξ); ξ̇]`` (velocity models only)."""
+        if not self.has_velocities:
+            raise InvalidInput("TPHSMM: this model has no velocity features")
+        return gaussian.joint_covariances(self.factor_covariances, self.factor_velocity_cross,
+                                          self.factor_velocity_covariances)
 
     @property
     def n_components(self) -> int:
@@ -162,6 +195,40 @@ class TPHSMM:
         precisions = jacobian @ local_precisions[rows] @ np.swapaxes(jacobian, -1, -2)
         return gaussian_product(means, covariances, mask, precisions=precisions)
 
+    def global_bundle_gaussians_of(self, poses: np.ndarray, components: np.ndarray | None = None
+                                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World tangent-bundle Gaussians for the stacked frame poses ``(P, 7)`` (velocity models only):
+        ``means (n, 8)``, ``velocity_means (n, 7)``, ``joint covariances (n, 14, 14)`` of all components or
+        of ``components``.
+
+        Every factor moves to the world by ``Ã = blockdiag(A_p, A_p)`` (mean ``f_{X_p}(μ)``, velocity
+        ``A_p v̄``, covariance ``Ã Σ Ãᵀ``) and the factors of a component are multiplied on the bundle
+        (:func:`skillseq.stats.bundle_product.bundle_product`, started from the pose product's mode).
+        """
+        from skillseq.stats.bundle_product import bundle_product
+
+        if not self.has_velocities:
+            raise InvalidInput("TPHSMM: this model has no velocity features")
+        rows = slice(None) if components is None else np.asarray(components)
+        start, _ = self.global_gaussians_of(poses, components)
+        mask = self.factor_mask[rows]
+        frames_used = self.factor_frames[rows]
+        factor_poses = np.where(mask[..., None], poses[np.where(mask, frames_used, 0)], IDENTITY_POSE)
+        means = frame_to_world(factor_poses, self.factor_means[rows])
+        jacobian = tangent_jacobian(factor_poses, 8)
+        velocity_means = (jacobian @ self.factor_velocity_means[rows][..., None])[..., 0]
+        doubled = np.zeros(jacobian.shape[:-2] + (14, 14))
+        doubled[..., :7, :7] = doubled[..., 7:, 7:] = jacobian
+        precisions = doubled @ self._joint_precisions[rows] @ np.swapaxes(doubled, -1, -2)
+        mean, velocity, covariance, _ = bundle_product(np.asarray(means), velocity_means, precisions, mask, start)
+        return mean, velocity, covariance
+
+    @cached_property
+    def _joint_precisions(self) -> np.ndarray:
+        """``(K, F, 14, 14)`` inverses of the factors' joint covariances in their frames (padding: identity)."""
+        padded = np.where(self.factor_mask[..., None, None], self.factor_joint_covariances, np.eye(14))
+        return gaussian.precision(padded)
+
     @cached_property
     def _factor_precisions(self) -> np.ndarray:
         """Σ⁻¹ ``(K, F, 7, 7)`` of the factors in their frames (padding: identity)."""
@@ -187,12 +254,17 @@ class TPHSMM:
 MODEL_ARRAYS = ("factor_frames", "factor_means", "factor_covariances", "init", "trans", "exit",
                 "duration_mean", "duration_std")
 
+VELOCITY_ARRAYS = ("factor_velocity_means", "factor_velocity_cross", "factor_velocity_covariances")
+"""The arrays of a model with velocity features (header field ``velocities``; docs/file-formats.md)."""
+
 
 def model_to_record(model: TPHSMM, prefix: str = "model/") -> tuple[dict, dict[str, np.ndarray]]:
     """Split a model into a JSON-able header and named arrays (``prefix + field``) for a skillseq archive."""
     header = {"frames": list(model.frames), "mean_length": model.mean_length,
-              "provenance": [[p.position, p.skill, p.component, list(p.parent)] for p in model.provenance]}
-    return header, {prefix + name: getattr(model, name) for name in MODEL_ARRAYS}
+              "provenance": [[p.position, p.skill, p.component, list(p.parent)] for p in model.provenance],
+              "velocities": model.has_velocities}
+    names = MODEL_ARRAYS + (VELOCITY_ARRAYS if model.has_velocities else ())
+    return header, {prefix + name: getattr(model, name) for name in names}
 
 
 MIN_DURATION_STD = 1e-3
@@ -234,6 +306,16 @@ def model_from_record(header: Mapping, arrays: Mapping[str, np.ndarray], where: 
     if np.any(factor_frames < -1) or np.any(factor_frames >= len(frames)):
         raise InvalidInput(f"{where}: {prefix}factor_frames holds indices outside -1..{len(frames) - 1}")
     provenance = _provenance(header["provenance"], k, f"{where}: model.provenance")
+    # A record without the field predates velocity features (skill file version 1): position only.
+    velocities = validation.flag(header.get("velocities", False), f"{where}: model.velocities")
+    if velocities:
+        absent = [prefix + name for name in VELOCITY_ARRAYS if prefix + name not in arrays]
+        if absent:
+            raise InvalidInput(f"{where}: model.velocities is true but the record lacks {absent}")
+        velocity_shapes = {"factor_velocity_means": (k, f, 7), "factor_velocity_cross": (k, f, 7, 7),
+                           "factor_velocity_covariances": (k, f, 7, 7)}
+        fields.update({name: validation.real_array(arrays[prefix + name], f"{where}: {prefix}{name}", shape)
+                       for name, shape in velocity_shapes.items()})
     model = TPHSMM(frames=frames, mean_length=mean_length, provenance=provenance, init=init,
                    factor_frames=factor_frames, **fields)
     check_model(model, where)
@@ -295,4 +377,13 @@ def check_model(model: TPHSMM, where: str) -> None:
     if np.any(np.abs(norms[mask] - 1) > 1e-6):
         raise InvalidInput(f"{where}: factor_means hold non-unit quaternions")
     gaussian.check_covariances(model.factor_covariances[mask], f"{where}: factor_covariances")
+    if model.has_velocities:
+        for name in VELOCITY_ARRAYS:
+            if not np.all(np.isfinite(getattr(model, name))):
+                raise InvalidInput(f"{where}: {name} holds non-finite values")
+        if np.any(np.abs(model.factor_velocity_means[mask]) > validation.MAX_COORDINATE):
+            raise InvalidInput(f"{where}: factor_velocity_means hold values beyond {validation.MAX_COORDINATE:g}")
+        gaussian.check_covariances(model.factor_joint_covariances[mask],
+                                   f"{where}: factor covariances with velocities (factor_velocity_cross, "
+                                   f"factor_velocity_covariances)")
 

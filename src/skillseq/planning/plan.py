@@ -53,6 +53,9 @@ class ComponentPlan:
         segments: s* run-length encoded: ``(component, start, stop)`` with ``stop`` exclusive.
         log_likelihood: log-probability of s* and the observed emissions (eq. (3)).
         means, covariances: ``(T, 8)``, ``(T, 7, 7)`` the global Gaussians of s*_t at every step.
+        velocity_means, joint_covariances: for a model with velocity features (docs/theory.md §6.7), the
+            global tangent-bundle Gaussians of s*_t: ``(T, 8)`` means in ``means`` (the bundle product's
+            mode), ``(T, 7)`` velocity targets and ``(T, 14, 14)`` joint covariances; None otherwise.
     """
 
     path: np.ndarray
@@ -60,6 +63,16 @@ class ComponentPlan:
     log_likelihood: float
     means: np.ndarray
     covariances: np.ndarray
+    velocity_means: np.ndarray | None = None
+    joint_covariances: np.ndarray | None = None
+
+    @property
+    def tracking_targets(self) -> dict:
+        """The keyword arguments of :func:`skillseq.planning.lqt.track` after the start: the means, the
+        covariances and, for a velocity model, the velocity targets with the joint covariances."""
+        if self.velocity_means is None:
+            return {"means": self.means, "covariances": self.covariances}
+        return {"means": self.means, "covariances": self.joint_covariances, "velocity_means": self.velocity_means}
 
     @property
     def horizon(self) -> int:
@@ -111,8 +124,41 @@ def goal_conditioning(value: bool | GoalConditioning) -> GoalConditioning:
 def conditioned_on_goal(plan: ComponentPlan, goal: np.ndarray, conditioning: GoalConditioning) -> ComponentPlan:
     """``plan`` with its last segment conditioned on ``goal (8,)`` (see :class:`GoalConditioning`)."""
     means, covariances = condition_end_on_goal(plan.means, plan.covariances, plan.path, goal, conditioning)
+    velocity_means = joint = None
+    if plan.velocity_means is not None:
+        means, velocity_means, joint = condition_bundle_end_on_goal(plan.means, plan.velocity_means,
+                                                                    plan.joint_covariances, plan.path, goal,
+                                                                    conditioning, means[-1])
+        covariances = np.array(covariances)
+        covariances[-1] = joint[-1, :7, :7]
     return ComponentPlan(path=plan.path, segments=plan.segments, log_likelihood=plan.log_likelihood, means=means,
-                         covariances=covariances)
+                         covariances=covariances, velocity_means=velocity_means, joint_covariances=joint)
+
+
+def condition_bundle_end_on_goal(means: np.ndarray, velocity_means: np.ndarray, joint: np.ndarray,
+                                 components: np.ndarray, goal: np.ndarray, conditioning: GoalConditioning,
+                                 start: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`condition_end_on_goal` for tangent-bundle Gaussians ``(n, 8)``, ``(n, 7)``, ``(n, 14, 14)``: the
+    goal is a factor on the pose only (precision ``blockdiag(Σ_g⁻¹, 0)``), multiplied on the bundle from
+    ``start`` (the conditioned pose mean); copies."""
+    from skillseq.stats.bundle_product import bundle_product
+
+    goal = validation.robot_states(goal, "goal", ndim=1)
+    components = np.asarray(components)
+    first = len(components) - 1
+    while first > 0 and components[first - 1] == components[-1]:
+        first -= 1
+    goal_precision = np.zeros((14, 14))
+    goal_precision[:7, :7] = np.linalg.inv(conditioning.covariance)
+    precisions = np.stack([gaussian.precision(joint[first]), goal_precision])[None]
+    mean, velocity, covariance, _ = bundle_product(np.stack([means[first], goal])[None],
+                                                   np.stack([velocity_means[first], np.zeros(7)])[None], precisions,
+                                                   np.ones((1, 2), bool), np.asarray(start)[None])
+    means, velocity_means, joint = (np.array(means, dtype=float), np.array(velocity_means, dtype=float),
+                                    np.array(joint, dtype=float))
+    means[first:], velocity_means[first:] = mean[0], velocity[0]
+    joint[-1] = covariance[0]
+    return means, velocity_means, joint
 
 
 def condition_end_on_goal(means: np.ndarray, covariances: np.ndarray, components: np.ndarray, goal: np.ndarray,
@@ -288,9 +334,20 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
     means, covariances = model_gaussians(model, frame_poses, np.unique(path))
     plan = ComponentPlan(path=path, segments=segments, log_likelihood=result.log_likelihood, means=means[path],
                          covariances=covariances[path])
+    if model.has_velocities:
+        plan = _with_velocities(model, frame_poses, plan)
     if goal is not None and conditioning.enabled:
         plan = conditioned_on_goal(plan, goal, conditioning)
     return plan
+
+
+def _with_velocities(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], plan: ComponentPlan) -> ComponentPlan:
+    """``plan`` with the tangent-bundle Gaussians of its components (:meth:`TPHSMM.global_bundle_gaussians_of`)."""
+    used, inverse = np.unique(plan.path, return_inverse=True)
+    means, velocity_means, joint = model.global_bundle_gaussians_of(model.frame_pose_array(frame_poses), used)
+    return ComponentPlan(path=plan.path, segments=plan.segments, log_likelihood=plan.log_likelihood,
+                         means=means[inverse], covariances=joint[inverse][:, :7, :7],
+                         velocity_means=velocity_means[inverse], joint_covariances=joint[inverse])
 
 
 def _check_work(horizon: int, n_components: int, longest: int) -> None:

@@ -242,3 +242,54 @@ def check_covariances(covariances: np.ndarray, where: str) -> None:
         raise InvalidInput(f"{where} is not symmetric positive definite within the limits (eigenvalues "
                            f"{eigenvalues.min():.3g}..{eigenvalues.max():.3g}, accepted {low:g}..{high:g})")
 
+
+
+VELOCITY_REGULARIZATION = np.array([1e-4] * 3 + [1e-3] * 3 + [1e-4])
+"""Default per-coordinate variance floor of the velocity block of a tangent-bundle trajectory model:
+(m/s)² ×3, (S³-rad/s)² ×3, (m/s)² — 1 cm/s, 0.03 S³-rad/s and 1 cm/s of gripper rate."""
+
+
+def joint_covariances(covariances: np.ndarray, cross: np.ndarray, velocity_covariances: np.ndarray) -> np.ndarray:
+    """The joint covariance ``[[Σ, Cᵀ], [C, Σ_v]]`` ``(..., 2d, 2d)`` of a point's tangent error and its velocity
+    from ``Σ (..., d, d)``, ``C = Cov(v, e) (..., d, d)`` and ``Σ_v (..., d, d)`` (docs/theory.md §6.7)."""
+    top = np.concatenate([covariances, np.swapaxes(cross, -1, -2)], axis=-1)
+    bottom = np.concatenate([cross, velocity_covariances], axis=-1)
+    return np.concatenate([top, bottom], axis=-2)
+
+
+def bundle_log_density_table(x: np.ndarray, velocities: np.ndarray, means: np.ndarray, velocity_means: np.ndarray,
+                             joint: np.ndarray) -> np.ndarray:
+    """Log-densities of N points with their velocities under K tangent-bundle Gaussians: ``x (N, n)``,
+    ``velocities (N, d)``, ``means (K, n)``, ``velocity_means (K, d)``, ``joint (K, 2d, 2d)`` → ``(N, K)``.
+
+    ``log N([Log_μ(x); v − v̄] | 0, Σ_joint)``: the velocity is compared in body coordinates (docs/theory.md §6.7).
+    """
+    x = np.asarray(x, dtype=float)
+    means = np.asarray(means, dtype=float)
+    factors = cholesky(joint)                                             # (K, 2d, 2d)
+    d2 = factors.shape[-1]
+    errors = np.concatenate([_all_pairs_log(means, x),
+                             np.asarray(velocities, dtype=float)[None] - np.asarray(velocity_means)[:, None]], axis=-1)
+    whitened = errors @ np.swapaxes(np.linalg.inv(factors), -1, -2)
+    mahalanobis = np.sum(whitened**2, axis=-1)
+    log_dets = 2.0 * np.sum(np.log(np.diagonal(factors, axis1=-2, axis2=-1)), axis=-1)
+    return (-0.5 * (d2 * _LOG_2PI + log_dets[:, None] + mahalanobis)).T
+
+
+def weighted_bundle_statistics(points: np.ndarray, velocities: np.ndarray, means: np.ndarray, weights: np.ndarray,
+                               regularization: np.ndarray = TRAJECTORY_REGULARIZATION,
+                               velocity_regularization: np.ndarray = VELOCITY_REGULARIZATION
+                               ) -> tuple[np.ndarray, np.ndarray]:
+    """K weighted velocity means ``(K, d)`` and joint covariances ``(K, 2d, 2d)`` of the same points
+    ``(N, n)`` with velocities ``(N, d)`` about the K (Karcher) means ``(K, n)``, weights ``(K, N)``:
+    ``v̄ = Σ w v``, ``Σ_joint = Σ w r rᵀ + diag(λ, λ_v)`` with ``r = [Log_μ(x); v − v̄]``."""
+    pairs = _WeightedPairs(weights)
+    velocities = np.asarray(velocities, dtype=float)
+    velocity_means = pairs.sum(velocities[pairs.sample])
+    errors = np.concatenate([manifold.log(means[pairs.component], points[pairs.sample]),
+                             velocities[pairs.sample] - velocity_means[pairs.component]], axis=-1)
+    joint = pairs.sum(errors[:, :, None] * errors[:, None, :])
+    joint = 0.5 * (joint + np.swapaxes(joint, 1, 2))
+    d = velocities.shape[-1]
+    floor = np.concatenate([regularization_for(d, regularization), regularization_for(d, velocity_regularization)])
+    return velocity_means, joint + np.diag(floor)

@@ -51,6 +51,12 @@ STEP_SIZES = (1.0, 0.5, 0.25, 0.125, 0.0625)
 (:func:`skillseq.planning.lqt.riccati.damped`); the first that does not raise J is accepted, and only a
 full step can signal convergence."""
 
+FIRST_NOMINALS = ("auto", "best", "start", "means")
+"""The nominal of the first Riccati pass (without a warm start): ``"start"``: ``x̄_t = x_1`` (the ordinary LQT in
+``T_{x_1}``); ``"means"``: ``x̄_t = μ̂_t``; ``"best"``: both, keeping the lower J; ``"auto"`` (default): ``"best"``
+with velocity targets, ``"start"`` without (the behaviour the e-bike results were measured with). Why and
+what it changes: docs/theory.md §12.1 and docs/reproduction.md."""
+
 B_MODES = ("paper", "exact")
 """``"paper"``: ``B = [0; Δt I]`` as printed; ``"exact"``: ``B = [½Δt² I; Δt I]``."""
 
@@ -65,6 +71,7 @@ class TrackingOptions:
         b_mode: ``"paper"`` (``B = [0; Δt I]``, as printed) or ``"exact"`` (``B = [½Δt² I; Δt I]``).
         max_passes: at most this many Riccati passes (≥ 1).
         tol: convergence threshold on the nominal change (see :data:`DEFAULT_TOL`).
+        first_nominal: ``"auto"`` (default), ``"best"``, ``"start"`` or ``"means"`` (see :data:`FIRST_NOMINALS`).
     """
 
     control_weight: float = DEFAULT_CONTROL_WEIGHT
@@ -72,6 +79,7 @@ class TrackingOptions:
     b_mode: str = "paper"
     max_passes: int = DEFAULT_MAX_PASSES
     tol: float = DEFAULT_TOL
+    first_nominal: str = "auto"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "control_weight", validation.positive_number(self.control_weight, "control_weight"))
@@ -81,3 +89,5 @@ class TrackingOptions:
             raise InvalidInput(f"b_mode: expected one of {B_MODES}, got {self.b_mode!r}")
         object.__setattr__(self, "max_passes", validation.positive_integer(self.max_passes, "max_passes"))
         object.__setattr__(self, "tol", validation.positive_number(self.tol, "tol"))
+        if not isinstance(self.first_nominal, str) or self.first_nominal not in FIRST_NOMINALS:
+            raise InvalidInput(f"first_nominal: expected one of {FIRST_NOMINALS}, got {self.first_nominal!r}")

@@ -7,6 +7,9 @@
 J (docs/theory.md, "Riemannian LQT"; the paper's §V-A.2):
 
     J = Σ_{t=1}^{T} Log_{μ̂_t}(x_t)ᵀ Σ̂_t⁻¹ Log_{μ̂_t}(x_t) + Σ_{t=1}^{T−1} u_tᵀ R u_t + v_Tᵀ Q_{v,T} v_T.
+
+With velocity targets v̂_t (a model with velocity features, docs/theory.md §12.5) the tracking term is the
+joint Mahalanobis distance ``r_tᵀ Λ_t r_t``, ``r_t = [Log_{μ̂_t}(x_t); Γ_{x_t→μ̂_t} v_t − v̂_t]``, Λ_t ``(14, 14)``.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ class Problem(NamedTuple):
         start: ``(8,)`` x_1; start_velocity: ``(7,)`` v_1 in ``T_{x_1}``.
         dt: Δt in seconds; control_weight: r; terminal_velocity_weight: q_v.
         b1: position row of B: 0 (``b_mode="paper"``) or ½Δt² (``"exact"``).
+        velocity_means: ``(T, 7)`` velocity targets v̂_t in ``T_{μ̂_t}``, or None (the paper's LQT); with them
+            ``precisions`` are the joint ``(T, 14, 14)``.
     """
 
     means: np.ndarray
@@ -41,6 +46,7 @@ class Problem(NamedTuple):
     control_weight: float
     terminal_velocity_weight: float
     b1: float
+    velocity_means: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -49,7 +55,7 @@ class Problem(NamedTuple):
 
 
 def tracking_problem(means: object, covariances: object, start: object, start_velocity: object, dt: object,
-                     options: TrackingOptions) -> Problem:
+                     options: TrackingOptions, velocity_means: object = None) -> Problem:
     """Check the inputs of :func:`skillseq.planning.lqt.track` and invert the covariances.
 
     Raises:
@@ -60,7 +66,9 @@ def tracking_problem(means: object, covariances: object, start: object, start_ve
     n_steps = means.shape[0]
     if n_steps < 1:
         raise InvalidInput("means: expected at least one time step, got shape (0, 8)")
-    covariances = validation.as_array(covariances, "covariances", (DIM, DIM), ndim=3)
+    size = DIM if velocity_means is None else STATE_DIM
+    covariances = validation.as_array(covariances, f"covariances{'' if velocity_means is None else ' (with velocity targets)'}",
+                                      (size, size), ndim=3)
     if covariances.shape[0] != n_steps:
         raise InvalidInput(f"covariances: expected {n_steps} matrices (one per row of means), "
                            f"got shape {covariances.shape}")
@@ -72,13 +80,15 @@ def tracking_problem(means: object, covariances: object, start: object, start_ve
     if not isinstance(options, TrackingOptions):
         raise InvalidInput(f"options: expected a skillseq.planning.lqt.TrackingOptions, got {type(options).__name__}")
     h = validation.positive_number(dt, "dt")
+    if velocity_means is not None:
+        velocity_means = validation.as_array(velocity_means, "velocity_means", (n_steps, DIM), ndim=2)
     return Problem(means=means, precisions=precisions(covariances), start=start, start_velocity=velocity, dt=h,
                    control_weight=options.control_weight, terminal_velocity_weight=options.terminal_velocity_weight,
-                   b1=0.0 if options.b_mode == "paper" else 0.5 * h * h)
+                   b1=0.0 if options.b_mode == "paper" else 0.5 * h * h, velocity_means=velocity_means)
 
 
 def precisions(covariances: np.ndarray) -> np.ndarray:
-    """Σ⁻¹ of SPD covariances ``(T, 7, 7)`` via Cholesky; raises naming the first bad index.
+    """Σ⁻¹ of SPD covariances ``(T, d, d)`` via Cholesky; raises naming the first bad index.
 
     A component sequence repeats each component's covariance over its duration, so only the first of
     every run of identical consecutive matrices is checked and inverted.
@@ -115,8 +125,9 @@ def tracking_terms(problem: Problem, base: np.ndarray, log_to_means: np.ndarray 
     """State weights ``Q_t`` ``(T, 14, 14)`` and targets ``ρ_t`` ``(T, 14)`` in ``T_{base_t}``.
 
     ``Q_t``'s position block is ``Γ_{μ̂_t→x̄_t} Σ̂_t⁻¹ Γᵀ``, its velocity block ``Q_{v,T}`` at the last step
-    and zero before; ``ρ_t = [Log_{x̄_t}(μ̂_t); 0]``. ``log_to_means`` and ``rotation_to_base`` (the S³ block
-    of ``Γ_{μ̂_t→x̄_t}``) may be passed when already computed.
+    and zero before; ``ρ_t = [Log_{x̄_t}(μ̂_t); 0]``. With velocity targets ``Q_t = G Λ_t Gᵀ`` (G = I₂ ⊗ Γ_{μ̂_t→x̄_t},
+    plus ``Q_{v,T}`` at the last step) and ``ρ_t = [Log_{x̄_t}(μ̂_t); Γ_{μ̂_t→x̄_t} v̂_t]``. ``log_to_means`` and
+    ``rotation_to_base`` (the S³ block of ``Γ_{μ̂_t→x̄_t}``) may be passed when already computed.
     """
     n_steps = base.shape[0]
     if log_to_means is None:
@@ -127,17 +138,26 @@ def tracking_terms(problem: Problem, base: np.ndarray, log_to_means: np.ndarray 
     gamma = np.broadcast_to(np.eye(DIM), (n_steps, DIM, DIM)).copy()
     gamma[:, S3, S3] = rotation_to_base
     weights = np.zeros((n_steps, STATE_DIM, STATE_DIM))
-    weights[:, :DIM, :DIM] = gamma @ problem.precisions @ np.swapaxes(gamma, -1, -2)
-    weights[-1, DIM:, DIM:] = problem.terminal_velocity_weight * np.eye(DIM)
     targets = np.zeros((n_steps, STATE_DIM))
     targets[:, :DIM] = log_to_means
+    if problem.velocity_means is None:
+        weights[:, :DIM, :DIM] = gamma @ problem.precisions @ np.swapaxes(gamma, -1, -2)
+    else:
+        doubled = np.zeros((n_steps, STATE_DIM, STATE_DIM))
+        doubled[:, :DIM, :DIM] = doubled[:, DIM:, DIM:] = gamma
+        weights[:] = doubled @ problem.precisions @ np.swapaxes(doubled, -1, -2)
+        targets[:, DIM:] = (gamma @ problem.velocity_means[:, :, None])[:, :, 0]
+    weights[-1, DIM:, DIM:] += problem.terminal_velocity_weight * np.eye(DIM)
     return weights, targets
 
 
 def cost(problem: Problem, states: np.ndarray, velocities: np.ndarray, controls: np.ndarray) -> float:
-    """:func:`cost_reference` by the compiled kernel (:func:`skillseq.planning.lqt.kernel.cost`)."""
+    """:func:`cost_reference` by the compiled kernel (:func:`skillseq.planning.lqt.kernel.cost`); with velocity
+    targets by :func:`cost_reference` itself."""
     from skillseq.planning.lqt import kernel
 
+    if problem.velocity_means is not None:
+        return cost_reference(problem, states, velocities, controls)
     return float(kernel.cost(np.ascontiguousarray(problem.means), np.ascontiguousarray(problem.precisions),
                              np.ascontiguousarray(states, dtype=float), np.ascontiguousarray(velocities, dtype=float),
                              np.ascontiguousarray(controls, dtype=float).reshape(-1, DIM), float(problem.control_weight),
@@ -145,8 +165,12 @@ def cost(problem: Problem, states: np.ndarray, velocities: np.ndarray, controls:
 
 
 def cost_reference(problem: Problem, states: np.ndarray, velocities: np.ndarray, controls: np.ndarray) -> float:
-    """J on the manifold: ``Σ Log_μ̂(x)ᵀ Σ̂⁻¹ Log_μ̂(x) + r Σ ‖u‖² + q_v ‖v_T‖²`` (no transport needed)."""
+    """J on the manifold: ``Σ Log_μ̂(x)ᵀ Σ̂⁻¹ Log_μ̂(x) + r Σ ‖u‖² + q_v ‖v_T‖²`` (no transport needed); with
+    velocity targets the tracking residual is ``[Log_μ̂(x); Γ_{x→μ̂} v − v̂]`` (module docstring)."""
     errors = manifold.log(problem.means, states)
+    if problem.velocity_means is not None:
+        moved = (manifold.transport(states, problem.means) @ np.asarray(velocities)[:, :, None])[:, :, 0]
+        errors = np.concatenate([errors, moved - problem.velocity_means], axis=1)
     tracking = float(np.einsum("ti,tij,tj->", errors, problem.precisions, errors))
     effort = problem.control_weight * float(np.sum(controls * controls))
     final = problem.terminal_velocity_weight * float(velocities[-1] @ velocities[-1])

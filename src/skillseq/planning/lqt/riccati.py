@@ -26,6 +26,8 @@ def local_problem(problem: Problem, nominal: np.ndarray) -> tuple[np.ndarray, np
     same arguments and result up to round-off."""
     from skillseq.planning.lqt import kernel
 
+    if problem.velocity_means is not None:      # velocity targets: the numpy reference (full 14×14 weights)
+        return local_problem_reference(problem, nominal)
     return kernel.local_problem(np.ascontiguousarray(problem.means), np.ascontiguousarray(problem.precisions),
                                 np.ascontiguousarray(nominal, dtype=float), float(problem.dt), float(problem.b1),
                                 float(problem.terminal_velocity_weight))

@@ -39,6 +39,8 @@ class LQTResult:
         cost_history: ``(n_accepted,)`` J after each accepted pass; never above
             ``(1 + COST_RTOL)`` times its running minimum.
         nominal_change: ``max_t ‖Log_{x̄_t}(x_t)‖`` of the last pass run (metres and S³-rad mixed).
+        first_nominal: the nominal of pass 1 of the returned run: ``"start"`` (``x̄_t = x_1``), ``"means"``
+            (``x̄_t = μ̂_t``) or ``"warm"`` (the given ``warm_start``).
     """
 
     states: np.ndarray
@@ -51,15 +53,18 @@ class LQTResult:
     converged: bool
     cost_history: np.ndarray
     nominal_change: float
+    first_nominal: str = "start"
 
 
 def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
           start_velocity: np.ndarray | None = None, dt: float = DEFAULT_DT,
-          options: TrackingOptions = TrackingOptions(), warm_start: np.ndarray | None = None) -> LQTResult:
+          options: TrackingOptions = TrackingOptions(), warm_start: np.ndarray | None = None,
+          velocity_means: np.ndarray | None = None) -> LQTResult:
     """Riemannian LQT by Riccati recursions iterated along a nominal trajectory (docs/theory.md).
 
     Pass ``i`` linearizes the manifold dynamics about the nominal ``x̄`` (pass 1: ``x̄_t = x_1``, the
-    ordinary LQT in ``T_{x_1}``; :mod:`.riccati`), solves the backward Riccati recursion for the law
+    ordinary LQT in ``T_{x_1}``; or ``x̄_t = μ̂_t``, the tracked means; or both, keeping the lower J of the
+    two runs: ``options.first_nominal``; :mod:`.riccati`), solves the backward Riccati recursion for the law
     ``u = −K_t z + k_t``, and applies it on the manifold in closed loop (:mod:`.rollout`); the rollout becomes
     the next nominal. A pass is accepted only if it does not raise J (beyond rounding, :data:`COST_RTOL`);
     when the full step would, its feed-forward is backtracked (:data:`STEP_SIZES`) before giving up.
@@ -79,6 +84,9 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
         options: the weights, the input matrix B and the iteration's limits (:class:`TrackingOptions`).
         warm_start: ``(T, 8)`` the nominal of pass 1 instead of ``x̄_t = x_1``, e.g. the rest of the
             reference being replaced when replanning (a nominal near the solution saves passes).
+        velocity_means: ``(T, 7)`` velocity targets ``v̂_t`` in ``T_{μ̂_t}`` (m/s, S³-rad/s; a model with velocity
+            features, docs/theory.md §12.5); then ``covariances`` are the joint ``(T, 14, 14)`` of
+            ``[Log_{μ̂_t}(x); v − v̂_t]``. Default None: the paper's position-only tracking.
     Returns:
         :class:`LQTResult` of the last accepted pass (at convergence, the fixed point).
     Raises:
@@ -86,16 +94,42 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
             non-unit quaternions, non-SPD covariances or options that are not :class:`TrackingOptions`.
         NumericalError: if a Riccati step meets a non-positive-definite control Hessian.
     """
-    problem = tracking_problem(means, covariances, start, start_velocity, dt, options)
+    problem = tracking_problem(means, covariances, start, start_velocity, dt, options, velocity_means)
     if problem.n_steps == 1:
         return _trivial_result(problem)
-    if warm_start is None:
-        nominal = np.broadcast_to(problem.start, (problem.n_steps, 8)).copy()
-    else:
+    if warm_start is not None:
         nominal = validation.robot_states(warm_start, "warm_start", ndim=2)
         if nominal.shape[0] != problem.n_steps:
             raise InvalidInput(f"warm_start: expected {problem.n_steps} robot states (one per row of means), "
                                f"got shape {nominal.shape}")
+        return _iterate(problem, nominal, options, "warm")
+    first = options.first_nominal
+    if first == "auto":
+        first = "start" if problem.velocity_means is None else "best"
+    runs = []
+    if first in ("start", "best"):
+        runs.append(_iterate(problem, np.broadcast_to(problem.start, (problem.n_steps, 8)).copy(), options, "start"))
+    if first in ("means", "best"):
+        runs.append(_iterate(problem, _continuous(problem.means, problem.start), options, "means"))
+    # The lowest J wins; ties keep the start's run (the paper's pass 1 in T_{x_1}).
+    return min(runs, key=lambda run: run.cost)
+
+
+def _continuous(means: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """``means (T, 8)`` with each quaternion's sign chosen nearest the previous one's (the first nearest
+    ``start``'s): the rollout compares with its nominal by the sphere's Log without the hemisphere choice
+    (:mod:`.rollout`), so a nominal must not jump between q and −q."""
+    nominal = means.copy()
+    previous = start[3:7]
+    for t in range(len(nominal)):
+        if nominal[t, 3:7] @ previous < 0:
+            nominal[t, 3:7] *= -1.0
+        previous = nominal[t, 3:7]
+    return nominal
+
+
+def _iterate(problem: Problem, nominal: np.ndarray, options: TrackingOptions, first_nominal: str) -> LQTResult:
+    """The Riccati passes of :func:`track` from the nominal ``(T, 8)`` of pass 1."""
     best: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
     best_cost = lowest_cost = math.inf
     history: list[float] = []
@@ -135,7 +169,8 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
     feedforward = controls + np.einsum("tij,tj->ti", feedback[:, :, DIM:], velocities[:-1])
     return LQTResult(states=states, velocities=velocities, controls=controls, feedback_gains=feedback,
                      feedforward=feedforward, cost=float(best_cost), n_passes=n_passes,
-                     converged=bool(converged), cost_history=np.array(history), nominal_change=change)
+                     converged=bool(converged), cost_history=np.array(history), nominal_change=change,
+                     first_nominal=first_nominal)
 
 
 def _trivial_result(problem: Problem) -> LQTResult:
