@@ -129,6 +129,9 @@ def run_experiment(out_dir: str | Path, seed: int = 0, trials: int = 20, quick: 
             Task.load(path)                        # the workers load it: refuse a bad file here, once
             first, last = records[spec.skills[0]], records[spec.skills[-1]]
             example = next(d for d in first.demonstrations if d.label == spec.example[0]).state_at(0)
+            # untimed first: the first plan in a process compiles or loads the numba kernels (29 s once, on a
+            # loaded machine), and Table III times the plan, not the compiler
+            task.plan(example, goal=last.goal(spec.example[1]))
             start = time.perf_counter()
             task.plan(example, goal=last.goal(spec.example[1]))
             composed[spec.name] = (task, seconds, time.perf_counter() - start)
