@@ -18,7 +18,8 @@ from its first state to its last (its goal), over its own length (200 steps of 0
   the result are normalized.
 
 Metrics against the held-out demonstration: DTW path error (dynamic time warping on positions; mean
-position error in cm and mean rotation angle in rad over the aligned pairs), valve approach (closest
+position error in cm and mean rotation angle in rad over the aligned pairs), the time-aligned (index)
+position error, valve approach (closest
 distance of the reference to the valve frame's origin, mm), end error (mm), peak linear speed (m/s), RMS
 jerk (m/s³), learning and reproduction CPU time (means over folds; ratios against the peer of the same K).
 Prints a markdown table; never asserts. Run: ``.venv/bin/python bench/baxter_peer.py`` (about 1–2 min).
@@ -71,7 +72,9 @@ def metrics(states: np.ndarray, demo: ss.Demonstration) -> dict:
     end = np.linalg.norm(states[-1, :3] - demo.robot[-1, :3])
     velocity = np.diff(states[:, :3], axis=0) / demo.dt
     jerk = np.diff(velocity, n=2, axis=0) / demo.dt**2
-    return {"dtw_cm": 100 * position, "dtw_rad": rotation, "valve_mm": 1e3 * valve, "end_mm": 1e3 * end,
+    aligned = np.linalg.norm(states[:, :3] - demo.robot[:len(states), :3], axis=1).mean()
+    return {"dtw_cm": 100 * position, "dtw_rad": rotation, "time_cm": 100 * aligned, "valve_mm": 1e3 * valve,
+            "end_mm": 1e3 * end,
             "peak_speed": np.linalg.norm(velocity, axis=1).max(), "jerk": np.sqrt(np.mean(np.sum(jerk**2, axis=1)))}
 
 
@@ -230,15 +233,16 @@ def main() -> None:
                     ours_reproduce(learned, test, test.n_samples, first)
                 reproduce_time[name] += time.process_time() - start
             results[name].append(metrics(states, test))
-    print("| pipeline | DTW position (cm) | DTW rotation (rad) | valve approach (mm) | end (mm) | peak speed (m/s) "
-          "| RMS jerk (m/s³) | learning time (s, ratio to peer) | reproduction time (s, ratio to peer) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| pipeline | DTW position (cm) | DTW rotation (rad) | time-aligned position (cm) | valve approach (mm) "
+          "| end (mm) | peak speed (m/s) | RMS jerk (m/s³) | learning s (ratio) | reproduction s (ratio) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, k, kind, first in variants:
         peer = f"peer hmmlearn + batch LQR (pose + velocity), K {k}"
         mean = {key: np.mean([r[key] for r in results[name]]) for key in results[name][0]}
         worst_valve = max(r["valve_mm"] for r in results[name])
         n = len(demos)
-        print(f"| {name} | {mean['dtw_cm']:.2f} | {mean['dtw_rad']:.3f} | {mean['valve_mm']:.1f} (max {worst_valve:.1f}) "
+        print(f"| {name} | {mean['dtw_cm']:.2f} | {mean['dtw_rad']:.3f} | {mean['time_cm']:.2f} "
+              f"| {mean['valve_mm']:.1f} (max {worst_valve:.1f}) "
               f"| {mean['end_mm']:.2f} | {mean['peak_speed']:.2f} | {mean['jerk']:.1f} "
               f"| {learn_time[name] / n:.3f} ({learn_time[name] / learn_time[peer]:.2f}) "
               f"| {reproduce_time[name] / n:.3f} ({reproduce_time[name] / reproduce_time[peer]:.2f}) |")
