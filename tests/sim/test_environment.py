@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from skillseq.errors import SimError
 from skillseq.execution import Environment, Reference, TrackResult
 from skillseq.sim.demonstrator import ScriptedDemonstrator, generate_demonstrations
 from skillseq.sim.environment import SimEnvironment
@@ -77,7 +78,7 @@ def test_generate_demonstrations_writes_a_loadable_file(tmp_path):
 
 def test_bad_requests_to_the_cell_raise_sim_errors():
     """Unknown skills, instances, tasks and sequences raise SimError (a SkillseqError), naming what is known."""
-    from skillseq.errors import SimError, SkillseqError
+    from skillseq.errors import SkillseqError
     from skillseq.sim import predicates, skills, tasks
     from skillseq.sim.demonstrator import generate_demonstrations
     assert issubclass(SimError, SkillseqError)
@@ -112,3 +113,66 @@ def test_tracking_until_a_sample_and_then_the_rest_is_tracking_the_whole():
     for bad in (0, 21, 2.5, True):
         with pytest.raises(ValueError, match="until: expected an integer in 1..20"):
             split.track(here, until=bad)
+
+
+def _quat_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Rotation angle (rad) between unit quaternions, from their dot product (independent of the library)."""
+    return 2.0 * float(np.arccos(min(1.0, abs(float(np.dot(a, b))))))
+
+
+def test_fused_observations_average_frames_while_the_robot_holds_still():
+    from skillseq.sim.environment import Fusion
+
+    from skillseq.sim.perception import PerceptionNoise
+
+    frames, period = 9, 0.05
+    noise = PerceptionNoise.per_observation(0.01, np.deg2rad(3.0))   # the part fusion averages away
+    env = SimEnvironment(seed=5, cap_state="standing", noise=noise, fusion=Fusion(frames=frames, period=period))
+    single = SimEnvironment(seed=5, cap_state="standing", noise=noise)
+    start, t0 = env.cell.robot_state(), env.cell.time
+    position_errors, angle_errors, single_errors = [], [], []
+    for _ in range(12):
+        state = env.observe()
+        truth = env.cell.object_pose("peg")
+        position_errors.append(np.linalg.norm(state.objects["peg"][:3] - truth[:3]))
+        angle_errors.append(_quat_angle(state.objects["peg"][3:], truth[3:]))
+        single_errors.append(np.linalg.norm(single.observe().objects["peg"][:3] - truth[:3]))
+    # the cell's time advanced (frames − 1) periods per observation; the robot held its pose
+    assert env.cell.time - t0 == pytest.approx(12 * (frames - 1) * period, abs=1e-6)
+    assert np.linalg.norm(env.cell.robot_state()[:3] - start[:3]) < 0.002
+    # RMS of the mean of 9 frames: 1 cm / 3 = 3.3 mm (3°/3 = 1°); the single frames' 1 cm
+    rms = float(np.sqrt(np.mean(np.square(position_errors))))
+    assert 0.0015 < rms < 0.006
+    assert float(np.sqrt(np.mean(np.square(angle_errors)))) < np.deg2rad(2.0)
+    assert float(np.sqrt(np.mean(np.square(single_errors)))) > 0.006
+    # in the middle of a reference (closed loop) the robot is moving: one frame, no waiting
+    poses = np.repeat(env.cell.robot_state()[None], 10, axis=0)
+    poses[:, 2] += np.linspace(0.0, 0.02, 10)
+    env.track(poses, until=4)
+    t1 = env.cell.time
+    env.observe()
+    assert env.cell.time == t1
+    with pytest.raises(SimError, match="frames"):
+        Fusion(frames=0)
+    with pytest.raises(SimError, match="period"):
+        Fusion(period=-1.0)
+
+
+def test_fused_pose_is_the_mean_position_and_rotation():
+    from skillseq.geometry import quaternion
+    from skillseq.sim.perception import fuse_poses
+
+    rng = np.random.default_rng(3)
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    base = np.concatenate([np.cos(0.4) * np.ones(1), np.sin(0.4) * axis])
+    # readings rotated by ±a about one axis around the base, symmetrically: their mean is the base exactly
+    offsets = rng.normal(0.0, 0.05, 3)
+    turns = [np.concatenate([[np.cos(a / 2)], np.sin(a / 2) * np.array([0.0, 0.0, 1.0])]) for a in (0.1, -0.1)]
+    poses = np.array([np.concatenate([[1.0, 2.0, 3.0] + sign * offsets, quaternion.multiply(base, turn)])
+                      for sign, turn in zip((1, -1), turns)])
+    poses[1, 3:] *= -1                                  # the double cover: the same rotation
+    fused = fuse_poses(poses)
+    np.testing.assert_allclose(fused[:3], [1.0, 2.0, 3.0], atol=1e-12)
+    assert _quat_angle(fused[3:], base) < 1e-9
+    with pytest.raises(SimError, match=r"\(n, 7\)"):
+        fuse_poses(np.zeros((0, 7)))

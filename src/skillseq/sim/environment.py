@@ -12,6 +12,7 @@ the objects.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from collections.abc import Sequence
 
 import numpy as np
@@ -20,10 +21,11 @@ from skillseq import plausibility
 from skillseq.errors import SimError
 from skillseq.execution import Reference, TrackResult
 from skillseq.sim.cell import Cell
+from skillseq.sim.centring import Centring, centre_on_contact, release_sample
 from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, ImpedanceController, ImpedanceGains, StepHook,
                                      track)
 from skillseq.sim.demonstrator import Waypoint, min_jerk_reference
-from skillseq.sim.perception import Inspection, Perception, PerceptionNoise
+from skillseq.sim.perception import Inspection, Perception, PerceptionNoise, fuse_poses
 from skillseq.sim.predicates import Verdict, task_succeeded
 from skillseq.sim.scene import DEFAULT_LAYOUT, CapState, CellLayout, CellObject, InitialState, sample_initial_state
 from skillseq.state import State
@@ -33,6 +35,36 @@ MAX_START_JUMP = 0.05
 #: Gripper references less than this many metres outside 0 … 0.08 m (rounding, an LQT overshoot) are clamped silently.
 CLAMP_TOLERANCE = 1e-3
 
+
+@dataclass(frozen=True)
+class Fusion:
+    """Camera frames fused into one observation while the robot stands still.
+
+    ``observe()`` with the robot at rest (after a finished reference, or before any) takes ``frames`` readings
+    ``period`` s apart, the controller holding the last commanded pose meanwhile (the cell's time advances
+    ``(frames − 1) · period``), and returns their mean (:func:`~skillseq.sim.perception.fuse_poses`): the
+    independent per-frame error shrinks by √frames, an error shared by the frames does not. In the middle of a
+    reference (closed-loop re-observation, ``track(until=...)``) it takes one frame, since the robot is moving.
+    ``frames=1`` is a single reading (the default).
+    """
+
+    frames: int = 1
+    period: float = 0.05
+
+    def __post_init__(self):
+        if isinstance(self.frames, bool) or not isinstance(self.frames, (int, np.integer)) or self.frames < 1:
+            raise SimError(f"Fusion.frames: expected an integer ≥ 1, got {self.frames!r}")
+        if not (isinstance(self.period, (int, float)) and np.isfinite(self.period) and self.period > 0):
+            raise SimError(f"Fusion.period: expected a positive number of seconds, got {self.period!r}")
+
+
+
+TRIAL_FUSION = Fusion(frames=10, period=0.05)
+"""The camera fusion of the main job's trials and single-skill runs: 10 frames at 20 Hz (0.45 s at rest per
+observation), which divides the per-observation error by √10 (docs/experiment.md, the table of measures)."""
+
+TRIAL_CENTRING = Centring(skills=("attach",))
+"""The main job's touch-off centring: before attach releases the cap over the peg."""
 
 class SimEnvironment:
     """The cell behind the ``observe``/``track`` protocol.
@@ -47,16 +79,25 @@ class SimEnvironment:
         hook: called with the cell after every physics step (e.g. ``VideoRecorder.callback``).
         objects: the user's objects and frames (:class:`~skillseq.sim.scene.CellObject`), observed with the
             cap and the peg under their names (docs/simulation.md, "Your own objects").
+        fusion: how many camera frames one observation fuses (:class:`Fusion`; default one).
+        centring: touch-off centring of a held part before the references of its skills release it
+            (:class:`~skillseq.sim.centring.Centring`; default none).
     """
 
     def __init__(self, seed: int = 0, cap_state: CapState | str | None = None, defective: bool | None = None,
                  initial: InitialState | None = None, layout: CellLayout = DEFAULT_LAYOUT,
                  noise: PerceptionNoise = PerceptionNoise(), gains: ImpedanceGains | None = None,
                  hook: StepHook | None = None,
-                 objects: Sequence[CellObject] = ()):
+                 objects: Sequence[CellObject] = (), fusion: Fusion = Fusion(), centring: Centring | None = None):
         self.cell = Cell(layout, tuple(objects))
         self.controller = ImpedanceController(self.cell, gains)
         self.hook = hook
+        self.fusion = fusion
+        self.centring = centring
+        self.corrections: list[np.ndarray] = []    # the centring's correction (3,) of every centred release
+        self.wrist_rng = np.random.default_rng([seed, 1])   # the wrist sensor's noise
+        self._held: np.ndarray | None = None      # last commanded robot state (8,) while at rest, None while moving
+        self._moving = False
         rng = np.random.default_rng(seed)
         self.perception = Perception(self.cell, rng, noise)
         self.cell.reset(initial if initial is not None else
@@ -64,13 +105,17 @@ class SimEnvironment:
 
     @classmethod
     def wrap(cls, cell: Cell, controller: ImpedanceController | None = None, seed: int = 0,
-             noise: PerceptionNoise = PerceptionNoise(), hook: StepHook | None = None) -> SimEnvironment:
+             noise: PerceptionNoise = PerceptionNoise(), hook: StepHook | None = None, fusion: Fusion = Fusion(),
+             centring: Centring | None = None) -> SimEnvironment:
         """An environment around an existing, already reset ``cell`` (e.g. one a scripted
         demonstrator has brought into a skill's precondition), without resetting it."""
         env = cls.__new__(cls)
         env.cell = cell
         env.controller = controller or ImpedanceController(cell)
         env.hook = hook
+        env.fusion, env.centring, env.corrections = fusion, centring, []
+        env.wrist_rng = np.random.default_rng([seed, 1])
+        env._held, env._moving = None, False
         env.perception = Perception(cell, np.random.default_rng(seed), noise)
         return env
 
@@ -125,8 +170,19 @@ class SimEnvironment:
 
     def observe(self) -> State:
         """Current ``skillseq.State``: exact robot state (8,), noisy poses (7,) of the cap, the peg and every
-        user object."""
-        return State(robot=self.cell.robot_state(), objects=self.perception.object_poses())
+        user object (the mean of :attr:`fusion` ``.frames`` readings when the robot is at rest)."""
+        frames = 1 if self._moving else self.fusion.frames
+        readings = [self.perception.object_poses()]
+        held = self._held
+        current = self.cell.robot_state()
+        if held is None or np.linalg.norm(held[:3] - current[:3]) > 0.01:   # moved by something else since
+            held = current
+        for _ in range(frames - 1):
+            track(self.cell, self.controller, held[None], hook=self.hook, settle=self.fusion.period)
+            readings.append(self.perception.object_poses())
+        objects = readings[0] if frames == 1 else {
+            name: fuse_poses(np.stack([reading[name] for reading in readings])) for name in readings[0]}
+        return State(robot=self.cell.robot_state(), objects=objects)
 
     def inspect(self) -> Inspection:
         """The cap's state (classified from an observed cap pose) and defect flag, as the inspection reports them."""
@@ -174,10 +230,32 @@ class SimEnvironment:
         if until is not None and (isinstance(until, bool) or not isinstance(until, (int, np.integer))
                                   or not 1 <= until <= len(states)):
             raise SimError(f"until: expected an integer in 1..{len(states)}, got {until!r}")
-        log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle, until=until)
-        info = {"objects": log.objects, "errors": log.errors, "max_error": float(log.errors.max()),
-                "contacts": log.contacts, "final_robot": log.final_robot, "dt": dt}
-        return TrackResult(states=log.robot, info=info)
+        release = None
+        if (self.centring is not None and until is None and isinstance(reference, Reference)
+                and reference.skill in self.centring.skills):
+            release = release_sample(states[:, 7])
+        if release is None or release < 2:
+            log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle, until=until)
+            logs = [log]
+        else:   # track to the release, centre the part there, track the rest shifted by the correction
+            before = track(self.cell, self.controller, states, dt, hook=self.hook, until=release - 1)
+            correction = centre_on_contact(self.cell, self.controller, states[release - 1, :7],
+                                           float(states[release - 1, 7]), self.centring, self.wrist_rng,
+                                           self.hook)
+            self.corrections.append(correction)
+            rest = states[release - 1:].copy()
+            rest[:, :3] += correction
+            after = track(self.cell, self.controller, rest, dt, hook=self.hook, settle=settle)
+            logs = [before, after]
+        self._moving = until is not None and until < len(states)
+        self._held = None if self._moving else logs[-1].reference[-1].copy()
+        robot = np.concatenate([log.robot for log in logs])
+        errors = np.concatenate([log.errors for log in logs])
+        info = {"objects": {name: np.concatenate([log.objects[name] for log in logs]) for name in logs[0].objects},
+                "errors": errors, "max_error": float(errors.max()),
+                "contacts": {name: np.concatenate([log.contacts[name] for log in logs]) for name in logs[0].contacts},
+                "final_robot": logs[-1].final_robot, "dt": dt}
+        return TrackResult(states=robot, info=info)
 
     def success(self, task: str) -> Verdict:
         """Task-1 ('task1') or Task-2 ('task2') success on the physical state."""

@@ -184,3 +184,18 @@ class Perception:
         if self.noise.defect_error > 0 and self.rng.random() < self.noise.defect_error:
             defective = not defective
         return Inspection(classify_cap_state(observed), defective, observed)
+
+
+def fuse_poses(poses: np.ndarray, iterations: int = 4) -> np.ndarray:
+    """Mean pose (7,) of readings ``poses`` (n, 7) of one object: the mean position and the Karcher mean of the
+    orientations on S³, ``q̄ ← Exp_q̄(1/n Σ Log_q̄(q_i))`` from the first reading (a few iterations converge for
+    readings a few degrees apart). Averaging n independent readings divides their RMS error by √n; an error
+    common to all of them (a calibration error) stays."""
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim != 2 or poses.shape[1] != 7 or len(poses) == 0:
+        raise SimError(f"poses to fuse must have shape (n, 7) with n ≥ 1, got {poses.shape}")
+    mean = poses[0].copy()
+    for _ in range(iterations):
+        mean = manifold.exp(mean, manifold.log(mean, poses).mean(axis=0))
+    q = mean[3:7]
+    return np.concatenate([poses[:, :3].mean(axis=0), q if q[0] >= 0 else -q])
