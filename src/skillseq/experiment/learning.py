@@ -174,6 +174,7 @@ class SingleSkillResult:
 def run_single_skill(job: SingleSkillJob) -> SingleSkillResult:
     """Run a :class:`SingleSkillJob` (worker)."""
     from skillseq.sim.demonstrator import SETTLE, ScriptedDemonstrator
+    from skillseq.sim import environment
     from skillseq.sim.environment import SimEnvironment
     from skillseq.sim.predicates import skill_succeeded
 
@@ -184,7 +185,8 @@ def run_single_skill(job: SingleSkillJob) -> SingleSkillResult:
         return SingleSkillResult(job.skill, job.instance, job.seed, False, ready.reason)
     start_objects = {o: demonstrator.cell.object_pose(o) for o in ("cap", "peg")}
     started_at = demonstrator.cell.time
-    env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=job.seed, noise=job.noise)
+    env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=job.seed, noise=job.noise,
+                              fusion=environment.TRIAL_FUSION, centring=environment.TRIAL_CENTRING)
     means, _ = skill.global_gaussians(env.observe())
     result = execute(Task.compose([skill]), env, goal=means[job.final])
     env.track(np.repeat(env.cell.robot_state()[None], 2, axis=0), settle=SETTLE)

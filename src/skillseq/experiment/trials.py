@@ -251,6 +251,7 @@ def run_trial_job(job: TrialJob) -> TrialRecord:
     """Run one :class:`TrialJob` (worker; module docstring)."""
     from skillseq.sim import skills as cell_skills
     from skillseq.sim.demonstrator import ScriptedDemonstrator, random_start_pose
+    from skillseq.sim import environment
     from skillseq.sim.environment import SimEnvironment
     from skillseq.sim.scene import sample_initial_state
     from skillseq.sim.tasks import sequence_cap_state, sequence_for, task_of
@@ -263,7 +264,8 @@ def run_trial_job(job: TrialJob) -> TrialRecord:
     drawn = variants[int(rng.integers(len(variants)))]
     initial = sample_initial_state(rng, cap_state=sequence_cap_state(drawn), defective=task_of(drawn) == "task2")
     true_sequence = sequence_for(initial.cap_state, initial.defective)
-    env = SimEnvironment(seed=job.seed, initial=initial, noise=job.noise)
+    env = SimEnvironment(seed=job.seed, initial=initial, noise=job.noise, fusion=environment.TRIAL_FUSION,
+                         centring=environment.TRIAL_CENTRING)
     recorder = None
     if job.video:
         from skillseq.sim.render import VideoRecorder
