@@ -3,7 +3,7 @@
 A part held off the pads' centre is placed that far off however well the hand is positioned, and the pads
 only centre it along their closing axis. Before a skill's reference opens the gripper on a part that sits over a
 feature with clearance (the cap's bore over the peg), the cell can measure where the feature is instead: lift
-the part ``lift`` m, tare the wrist sensor (:mod:`skillseq.sim.wrist`), and along each of the hand's two
+the part ``lift`` m above where it stands, tare the wrist sensor (:mod:`skillseq.sim.wrist`), and along each of the hand's two
 horizontal axes move the part slowly both ways until the sensor feels the contact (the lateral force against
 the motion above ``threshold``); the feature's centre along that axis is the midpoint of the two contact
 positions (a contact's detection lag, the same both ways, cancels). The part is moved to that centre, lowered
@@ -96,7 +96,9 @@ def centre_on_contact(cell: Cell, controller: ImpedanceController, pose: np.ndar
     the correction δ (3,) (horizontal, m) and leaves the part lowered back at ``pose`` + δ."""
     mover = _Mover(cell, controller, width, quaternion.normalize(np.asarray(pose[3:7], dtype=float)), hook)
     placed = np.asarray(pose[:3], dtype=float)
-    lifted = placed + np.array([0.0, 0.0, options.lift])
+    # from where the TCP is, not where it is told to be: a part pressed onto the feature lags the reference,
+    # and probing while it still presses would feel friction instead of the feature's walls
+    lifted = cell.tcp_pose()[:3] + np.array([0.0, 0.0, options.lift])
     mover.move(placed, lifted, options.speed, hold=0.3)
     tare = np.mean([options.sensor.read(cell, rng) for _ in range(20)], axis=0)
     centre = lifted.copy()
