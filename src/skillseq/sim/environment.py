@@ -59,9 +59,9 @@ class Fusion:
 
 
 
-TRIAL_FUSION = Fusion(frames=10, period=0.05)
-"""The camera fusion of the main job's trials and single-skill runs: 10 frames at 20 Hz (0.45 s at rest per
-observation), which divides the per-observation error by √10 (docs/experiment.md, the table of measures)."""
+TRIAL_FUSION = Fusion(frames=20, period=0.05)
+"""The camera fusion of the main job's trials and single-skill runs: 20 frames at 20 Hz (0.95 s at rest per
+observation), which divides the per-observation error by √20 (docs/experiment.md, the table of measures)."""
 
 TRIAL_CENTRING = Centring(skills=("attach",))
 """The main job's touch-off centring: before attach releases the cap over the peg."""
