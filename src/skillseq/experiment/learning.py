@@ -183,7 +183,7 @@ def run_single_skill(job: SingleSkillJob) -> SingleSkillResult:
     ready = demonstrator.prepare(job.skill, job.instance, np.random.default_rng(job.seed))
     if not ready:
         return SingleSkillResult(job.skill, job.instance, job.seed, False, ready.reason)
-    start_objects = {o: demonstrator.cell.object_pose(o) for o in ("cap", "peg")}
+    start_objects = {o: demonstrator.cell.object_pose(o) for o in demonstrator.cell.object_names}
     started_at = demonstrator.cell.time
     env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=job.seed, noise=job.noise,
                               fusion=environment.TRIAL_FUSION, centring=environment.TRIAL_CENTRING)

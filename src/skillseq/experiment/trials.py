@@ -190,7 +190,7 @@ class JudgedEnvironment:
         name, instance = self.instances[position]
         if name != reference.skill:
             raise RuntimeError(f"skill {position} of the sequence is {name}, the reference is for {reference.skill}")
-        start = {o: self.env.cell.object_pose(o) for o in ("cap", "peg")}
+        start = {o: self.env.cell.object_pose(o) for o in self.env.cell.object_names}
         started_at = self.env.cell.time
         result = self.env.track(reference, settle=SETTLE)
         verdict = skill_succeeded(self.env.cell, name, instance, start, started_at)
