@@ -7,7 +7,8 @@ The robot is kinematic and exact: a waypoint motion moves along geodesics and re
 minimum time on the robot's clock, which advances by 1 ms whenever the state is read (so tests do not depend on
 how the test process is scheduled), a ``CartesianMotion`` jumps to its target, an impedance tracking motion
 sits on its latest reference. ``fail_motion_after`` / ``gripper_error`` make the next motion / gripper command
-fail the way libfranka reports a reflex or a gripper fault. Install it with :func:`installed` (it replaces the
+fail the way libfranka reports a reflex or a gripper fault; ``stall`` makes one state read come late, as when
+the client process is descheduled on a busy machine. Install it with :func:`installed` (it replaces the
 ``franky`` module in ``sys.modules`` for the duration of a test).
 """
 
@@ -129,8 +130,9 @@ def _affine(pose: np.ndarray) -> Affine:
 
 
 class _State:
-    def __init__(self, seconds: float) -> None:
-        self.time = Duration(int(seconds * 1000))
+    def __init__(self, seconds: float, pose: np.ndarray) -> None:
+        self.time = Duration(int(round(seconds * 1000)))
+        self.O_T_EE = _affine(pose)
 
 
 class Robot:
@@ -147,6 +149,7 @@ class Robot:
         self._motion_start = 0.0
         self._error: Exception | None = None
         self.fail_motion_after: tuple[float, Exception] | None = None
+        self.stall: tuple[int, int] | None = None     # (n, ms): the n-th state read from now comes ms late
         self.motions: list = []
         self.guiding_mode = None
         self.stopped = 0
@@ -158,7 +161,13 @@ class Robot:
     @property
     def state(self) -> _State:
         self._ticks += 1
-        return _State(self._now())
+        if self.stall is not None:          # the client was descheduled: the robot moved on meanwhile
+            reads, late = self.stall
+            self.stall = (reads - 1, late) if reads > 1 else None
+            if reads == 1:
+                self._ticks += late
+        self._advance()
+        return _State(self._now(), self._pose)
 
     @property
     def current_pose(self) -> RobotPose:

@@ -305,3 +305,123 @@ def test_arm_without_gripper_reports_the_configured_opening(fake):
     assert env.gripper is None and env.observe().robot[7] == 0.0
     result = env.track(straight_reference(env.robot_state(), [0.0, 0.0, 0.01], gripper=0.05))   # opening ignored
     assert result.info["gripper"] == []
+
+
+# -- closed loop: track(reference, until=n) --------------------------------------------------------------------
+
+def _on_the_line(states: np.ndarray, start: np.ndarray, offset) -> np.ndarray:
+    """Fractions along the straight line start → start + offset of the measured positions (checked on it)."""
+    direction = np.asarray(offset, dtype=float) / np.linalg.norm(offset)
+    offsets = states[:, :3] - start[:3]
+    along = offsets @ direction
+    np.testing.assert_allclose(offsets, np.outer(along, direction), atol=1e-12)
+    return along / np.linalg.norm(offset)
+
+
+@pytest.mark.parametrize("mode", ["waypoints", "impedance"])
+def test_track_until_returns_on_the_way_and_the_next_reference_takes_over(fake, mode):
+    env = FrankyEnvironment.connect("robot", controller=ControllerOptions(mode=mode, waypoint_period=0.02, settle=0.05))
+    start = env.robot_state()
+    offset = [0.04, 0.02, -0.03]
+    reference = straight_reference(start, offset, n=21)
+    first = env.track(reference, until=8)
+    assert first.states.shape == (8, 8) and first.info["errors"].shape == (8,)
+    np.testing.assert_allclose(first.states[0], start, atol=1e-12)
+    along = _on_the_line(first.states, start, offset)
+    assert np.all(np.diff(along) >= -1e-12) and along[-1] < 8 / 20 + 1e-9
+    # the motion was left running towards the rest of the reference: nothing stopped it
+    assert env.robot.is_in_control and env.robot.stopped == 0
+    motion = env.robot.motions[-1]
+    if mode == "impedance":            # its target: sample 8, where the next reference starts
+        np.testing.assert_allclose(motion.reference.target.translation, reference.states[8, :3], atol=1e-12)
+    else:                              # the waypoints run to the reference's end
+        np.testing.assert_allclose(motion.waypoints[-1].target.pose.end_effector_pose.translation,
+                                   reference.states[-1, :3], atol=1e-12)
+    rest = Reference(states=reference.states[8:], velocities=reference.velocities[8:], dt=reference.dt, skill="line",
+                     position=0)
+    second = env.track(rest)
+    assert second.states.shape == (13, 8) and len(env.robot.motions) == 2
+    assert np.all(_on_the_line(second.states, start, offset) >= along[-1] - 1e-12)
+    assert second.info["final_error"] < 1e-9
+    assert not env.robot.is_in_control
+    assert env.robot.stopped == (1 if mode == "impedance" else 0)      # the impedance motion ends by a stop
+
+
+def test_track_until_is_checked_before_the_robot_moves(fake):
+    env = FrankyEnvironment.connect("robot")
+    reference = straight_reference(env.robot_state(), [0.02, 0.0, 0.0], n=11)
+    for bad in (0, 12, -1, 2.5, True, "3"):
+        with pytest.raises(InvalidInput, match=r"^until: expected an integer in 1\.\.11"):
+            env.track(reference, until=bad)
+    assert env.robot.motions == []
+    result = env.track(reference, until=11)                  # the whole reference, as until=None
+    assert result.states.shape == (11, 8) and not env.robot.is_in_control
+
+
+def test_a_gripper_command_running_at_until_is_carried_to_the_next_reference(fake):
+    env = FrankyEnvironment.connect("robot", controller=ControllerOptions(waypoint_period=0.02))
+    opening = np.r_[np.full(7, 0.08), np.full(14, 0.03)]           # closes at sample 7, the last one measured
+    reference = straight_reference(env.robot_state(), [0.0, 0.0, -0.02], n=21, gripper=opening)
+    first = env.track(reference, until=8)
+    assert first.info["gripper"] == [(7, "grasp", 0.03, None)]       # sent, not waited for
+    rest = Reference(states=reference.states[8:], velocities=reference.velocities[8:], dt=reference.dt, skill="line",
+                     position=0)
+    second = env.track(rest)
+    # the same command, its sample counted from the new reference's start, now with its result; no second grasp
+    assert second.info["gripper"] == [(-1, "grasp", 0.03, True)]
+    assert env.gripper.commands == [("grasp", 0.03)]
+
+
+def test_move_to_and_guiding_stop_an_impedance_motion_left_running(fake):
+    env = FrankyEnvironment.connect("robot", controller=ControllerOptions(mode="impedance"))
+    start = env.robot_state()
+    env.track(straight_reference(start, [0.0, 0.02, 0.0], n=11), until=4)
+    assert env.robot.is_in_control and env.robot.stopped == 0
+    env.move_to(start[:7])                                         # a pose motion cannot take over from torques
+    assert env.robot.stopped == 1 and isinstance(env.robot.motions[-1], fake.CartesianMotion)
+    np.testing.assert_allclose(env.robot_state()[:3], start[:3], atol=1e-12)
+    env.track(straight_reference(env.robot_state(), [0.0, 0.02, 0.0], n=11), until=4)
+    with env.guiding("none"):
+        assert not env.robot.is_in_control
+    assert env.robot.stopped == 2
+
+
+def test_closed_loop_execute_runs_on_the_robot(fake):
+    """``execute(..., replan=ReplanOptions(hz))`` through FrankyEnvironment: one motion per re-observation, each
+    taking over from the last without a stop, and the grasp ends where Alg. 2's does."""
+    import skillseq as ss
+    from tests import pick_place as pp
+
+    task = ss.Task.compose([pp.grasp_skill()])
+    state = pp.random_situation(np.random.default_rng(27))
+    env = FrankyEnvironment.connect("robot", lambda: {"cap": state.objects["cap"]}, gripper=False,
+                                    controller=ControllerOptions(max_speed=2.0, max_angular_speed=5.0))
+    env.move_to(state.robot)
+    moves = len(env.robot.motions)
+    result = ss.execute(task, env, replan=ss.ReplanOptions(hz=10))
+    grasp = result.steps[0]
+    assert grasp.cycles and len(env.robot.motions) - moves == len(grasp.cycles) + 1
+    assert env.robot.stopped == 0 and all(cycle.jump < 1e-12 for cycle in grasp.cycles)
+    assert grasp.result.states.shape == grasp.reference.states.shape
+    env.move_to(state.robot)
+    calm = ss.execute(task, env, replan=None)                    # Alg. 2 from the same start
+    assert np.linalg.norm(result.final_state.robot[:3] - calm.final_state.robot[:3]) < 0.005
+
+
+def test_a_late_state_read_is_not_reported_as_tracking_error(fake):
+    """The client is descheduled for 100 ms mid-motion (a busy machine): the robot's own motion generator moves
+    on meanwhile, and the states at the instants the client missed are interpolated between the reads around
+    them, not taken from the late read (which would add speed × delay = 15 mm of 'error'). (In impedance mode
+    the client streams the target, so a stalled client does make the robot lag: that error is real.)"""
+    env = FrankyEnvironment.connect("robot", controller=ControllerOptions(waypoint_period=0.02))
+    offset = [0.06, 0.0, 0.0]
+    reference = straight_reference(env.robot_state(), offset, n=21)           # 0.15 m/s for 0.4 s
+    calm = env.track(reference)
+    back = Reference(states=reference.states[::-1].copy(), velocities=reference.velocities, dt=reference.dt,
+                     skill="line", position=0)
+    env.track(back)
+    env.robot.stall = (12, 100)
+    stalled = env.track(reference)
+    assert stalled.states.shape == calm.states.shape
+    # the fake follows the line exactly: only the reads' millisecond ticks separate measurement from reference
+    assert calm.info["max_error"] < 0.001 and stalled.info["max_error"] < 0.001

@@ -20,7 +20,7 @@ pytest.importorskip("franky_sim", reason="franky-sim is not installed (the frank
 from skillseq import cli  # noqa: E402
 from skillseq.demonstration import load_demonstrations  # noqa: E402
 from skillseq.errors import InvalidInput  # noqa: E402
-from skillseq.execution import Reference, execute  # noqa: E402
+from skillseq.execution import Reference, ReplanOptions, execute  # noqa: E402
 from skillseq.geometry import frames, manifold, quaternion  # noqa: E402
 from skillseq.robots.franky import FrankyEnvironment, ControllerOptions  # noqa: E402
 from skillseq.robots.recording import record_demonstration  # noqa: E402
@@ -44,8 +44,8 @@ def target_pose(x: float, y: float, yaw: float) -> np.ndarray:
 class Targets:
     """The pose source: the current target pose, as a camera would report it."""
 
-    def __init__(self) -> None:
-        self.pose = target_pose(0.5, 0.0, 0.0)
+    def __init__(self, pose: np.ndarray | None = None) -> None:
+        self.pose = target_pose(0.5, 0.0, 0.0) if pose is None else pose.copy()
 
     def __call__(self) -> dict[str, np.ndarray]:
         return {"target": self.pose.copy()}
@@ -166,6 +166,43 @@ def test_execute_runs_alg2_through_the_environment(cell, recordings):
     assert np.linalg.norm(result.final_state.robot[:3] - expected[:3]) < POSITION_TOLERANCE
     assert result.max_position_error < 0.01
     env.move_to(home)
+
+
+class MovingTargets(Targets):
+    """A target someone moves by ``offset`` once it has been observed ``after`` times (during the skill)."""
+
+    def __init__(self, pose: np.ndarray, after: int, offset) -> None:
+        super().__init__()
+        self.pose, self.after, self.offset, self.calls = pose.copy(), after, np.asarray(offset, float), 0
+
+    def __call__(self) -> dict[str, np.ndarray]:
+        self.calls += 1
+        if self.calls == self.after:
+            self.pose[:3] += self.offset
+        return super().__call__()
+
+
+def test_closed_loop_follows_a_target_moved_during_the_skill(cell, recordings):
+    """execute(..., replan=ReplanOptions(10)) on the robot: the reference is handed over every 0.1 s while the
+    robot keeps moving, and a target moved 4 cm during the approach is reached where it is now: the arm ends
+    where Alg. 2 ends with the target there from the start (and not where it ends with the target unmoved)."""
+    server, env, targets, home = cell
+    task = Task.compose([Skill.learn("reach", recordings, frames=["target", "r"], n_components=4, seed=0)])
+    moving = MovingTargets(target_pose(0.50, -0.05, -0.25), after=8, offset=[0.0, 0.04, 0.0])
+    robot = FrankyEnvironment(env.robot, env.gripper, moving)
+    robot.move_to(home)
+    result = execute(task, robot, replan=ReplanOptions(hz=10))
+    step = result.steps[0]
+    assert len(step.cycles) >= 20 and [c.moved for c in step.cycles if c.moved] == [("target",)]
+    assert result.max_position_error < 0.01
+    # where Alg. 2 ends with the target there from the start, and where it ends with it left where it was
+    robot.move_to(home)
+    there = execute(task, FrankyEnvironment(env.robot, env.gripper, Targets(moving.pose))).final_state.robot
+    robot.move_to(home)
+    before = execute(task, FrankyEnvironment(env.robot, env.gripper, Targets(target_pose(0.50, -0.05, -0.25))))
+    assert np.linalg.norm(result.final_state.robot[:3] - there[:3]) < POSITION_TOLERANCE
+    assert np.linalg.norm(result.final_state.robot[:3] - before.final_state.robot[:3]) > 0.03
+    robot.move_to(home)
 
 
 def test_impedance_tracking_follows_a_reference_with_rotation(cell):

@@ -37,10 +37,24 @@ must return the same names every time.
   reference twist as damping target — compliant, for contact-rich skills; expect a steady-state error of
   (joint friction)/(stiffness), millimetres at 1000 N/m.
 
+The states reported are the robot's at the reference instants of its clock: each is interpolated (on
+R³ × S³) between the two reads around the instant, each read taking pose and robot time from one state
+snapshot. A client descheduled for a while on a busy machine thus does not report the robot's later pose as
+the pose at the instant (which would add speed × delay, centimetres, of apparent tracking error).
+
 The gripper follows the reference's 8th column: whenever it differs from the last commanded opening by
 more than ``GripperOptions.tolerance`` (and no gripper command is running) a ``grasp`` (closing) or
 ``move`` (opening) is sent asynchronously; at the reference's end its last opening is commanded and
 waited for.
+
+**Closed loop.** ``track(reference, until=n)`` (what :func:`skillseq.execution.execute` calls with
+``replan=ReplanOptions(...)``) measures the first ``n`` instants and returns while the robot is on its way to
+sample ``n``: the motion keeps running (the waypoint motion towards the rest of the reference, the impedance
+target at sample ``n``) and a running gripper command is carried over. The next ``track`` call's motion takes
+over seamlessly (franky queues a new motion of the same control type behind the running one), so the robot
+does not stop between two references; :meth:`~FrankyEnvironment.move_to` and
+:meth:`~FrankyEnvironment.guiding` stop a motion left running first. Without a next call, a waypoint motion
+runs to the end of its reference and an impedance motion holds sample ``n``.
 
 **Errors.** Every exception franky raises in a robot call becomes a :class:`skillseq.errors.MotionError`
 (gripper calls: :class:`~skillseq.errors.GripperError`) whose message names the call, the franky
@@ -133,6 +147,27 @@ def reference_velocities(poses: np.ndarray, dt: float) -> np.ndarray:
     if len(poses) > 1:
         velocities[0] = manifold.log(poses[0], poses[1]) / dt
     return velocities
+
+
+def _state_at(reads: list[tuple[float, np.ndarray]], instant: float) -> np.ndarray:
+    """The robot state ``(8,)`` at robot time ``instant`` from timed reads ``(t, state)`` in time order, the last
+    at or after ``instant``: the geodesic interpolation between the last read at or before it and the next.
+
+    A state read late (the client descheduled on a busy machine while the robot moves on) is then not reported
+    as the state at the instant: the error it would add is the robot's speed times the delay (0.3 m/s × 0.1 s =
+    3 cm), not tracking error."""
+    later = reads[-1]
+    for earlier in reversed(reads):
+        if earlier[0] <= instant:
+            break
+        later = earlier
+    else:
+        return reads[0][1].copy()
+    (t0, s0), (t1, s1) = earlier, later
+    if t1 <= t0 or t1 <= instant:
+        return s1.copy() if t1 <= instant else s0.copy()
+    u = (instant - t0) / (t1 - t0)
+    return manifold.exp(s0, u * manifold.log(s0, s1))
 
 
 # --------------------------------------------------------------------------------------------------- options
@@ -276,6 +311,9 @@ class FrankyEnvironment:
                           else validation.object_poses(base_pose, "base_pose", ndim=1))
         self.no_gripper_width = float(no_gripper_width)
         self._gripper_target: float | None = None
+        self._running: str | None = None      # the controller mode of a motion left running by track(until=...)
+        self._pending: tuple | None = None    # a gripper command it left running, and its event
+        self._resume: tuple | None = None     # waypoints: when its sample `until` is due, its last read, its end
 
     @classmethod
     def connect(cls, hostname: str, pose_source: PoseSource | None = None, *, gripper: bool = True,
@@ -328,6 +366,14 @@ class FrankyEnvironment:
         """``[x, y, z, qw, qx, qy, qz, gripper]`` (8,) in the world frame."""
         return np.concatenate([self.tcp_pose(), [self.gripper_width()]])
 
+    def _timed_state(self) -> tuple[float, np.ndarray]:
+        """The robot's time (s) and state ``(8,)``: pose and time from one snapshot of the robot state."""
+        with _robot_errors("reading the robot state"):
+            snapshot = self.robot.state
+            seconds, affine = float(snapshot.time.to_sec()), snapshot.O_T_EE
+        return seconds, np.concatenate([frames.compose(self.base_pose, pose_from_affine(affine)),
+                                        [self.gripper_width()]])
+
     def object_poses(self) -> dict[str, np.ndarray]:
         """``{name: (7,)}`` from the pose source, validated (empty without one)."""
         if self.pose_source is None:
@@ -345,34 +391,66 @@ class FrankyEnvironment:
 
     # -- tracking ---------------------------------------------------------------------------------------------
 
-    def track(self, reference: Reference) -> TrackResult:
-        """Follow ``reference`` (poses ``(T, 8)`` every ``dt`` s) to its end with the configured controller.
+    def track(self, reference: Reference, until: int | None = None) -> TrackResult:
+        """Follow ``reference`` (poses ``(T, 8)`` every ``dt`` s) with the configured controller: to its end, or
+        (``until=n``, closed-loop execution) for its first ``n`` intervals, returning with the robot on its way to
+        sample ``n`` where the next reference, which starts with that sample, takes over (module docstring).
 
         Returns:
-            ``TrackResult`` with ``states (T, 8)``: the robot states measured when the robot's clock reached
-            each reference instant (``states[0]`` just before moving), and ``info``: ``errors (T,)`` position
-            errors ‖p_ref − p‖ in m, ``orientation_errors (T,)`` rad, ``max_error``, ``final_robot (8,)`` the
-            state once the motion has ended, ``final_error`` its distance (m) to the last reference position,
-            ``duration`` seconds of robot time, ``controller``, ``gripper`` (list of ``(sample, command,
-            width, result)``), ``dt``.
+            ``TrackResult`` with ``states (T, 8)`` (``(n, 8)`` with ``until``): the robot states measured when the
+            robot's clock reached each reference instant (``states[0]`` just before moving), and ``info``:
+            ``errors`` position errors ‖p_ref − p‖ in m at those instants, ``orientation_errors`` rad,
+            ``max_error``, ``final_robot (8,)`` the state once the motion has ended (with ``until``: when the call
+            returns), ``final_error`` its distance (m) to the last reference position (with ``until``: to sample
+            ``n``), ``duration`` seconds of robot time, ``controller``, ``gripper`` (list of ``(sample, command,
+            width, result)``; a command still running from the previous ``until`` call comes first, its sample
+            counted from this reference's start, so ≤ 0), ``dt``.
         Raises:
-            InvalidInput: malformed reference, a start farther than ``max_start_jump`` from the TCP, positions
-                outside ``workspace``, openings outside ``[0, max_width]``.
+            InvalidInput: malformed reference or ``until``, a start farther than ``max_start_jump`` from the TCP,
+                positions outside ``workspace``, openings outside ``[0, max_width]``.
             MotionError / GripperError: what the robot reported (reflexes, rejected commands, ...).
         """
         poses, velocities, dt = self._checked_reference(reference)
-        self._gripper_target = None
-        if self.controller.mode == "waypoints":
-            measured, duration, events = self._track_waypoints(poses, velocities, dt)
+        if until is not None and (isinstance(until, (bool, np.bool_)) or not isinstance(until, (int, np.integer))
+                                  or not 1 <= until <= len(poses)):
+            raise InvalidInput(f"until: expected an integer in 1..{len(poses)} (samples of the reference), "
+                               f"got {until!r}")
+        count = len(poses) if until is None else int(until)
+        if self._running is not None and self._running != self.controller.mode:
+            self._end_running()               # franky cannot hand a pose motion over to a torque motion
+        resume, self._resume = (self._resume if self._running == "waypoints" else None), None
+        future, events = None, []
+        if self._pending is not None:
+            (future, event), self._pending = self._pending, None
+            events.append(event)
         else:
-            measured, duration, events = self._track_impedance(poses, velocities, dt)
+            self._gripper_target = None
+        self._running = None
+        if self.controller.mode == "waypoints":
+            measured, duration, future = self._track_waypoints(poses, velocities, dt, count, future, events, resume)
+        else:
+            measured, duration, future = self._track_impedance(poses, velocities, dt, count, future, events)
+        if count < len(poses):
+            self._running = self.controller.mode
+            if future is not None:
+                k, command, width, result = events[-1]
+                self._pending = (future, (k - count, command, width, result))
+        else:
+            self._finish_gripper(poses, future, events)
         final = self.robot_state()
-        errors = np.linalg.norm(measured[:, :3] - poses[:, :3], axis=1)
-        info = {"errors": errors, "orientation_errors": manifold.orientation_angle(measured[:, :7], poses[:, :7]),
+        errors = np.linalg.norm(measured[:, :3] - poses[:count, :3], axis=1)
+        info = {"errors": errors, "orientation_errors": manifold.orientation_angle(measured[:, :7], poses[:count, :7]),
                 "max_error": float(errors.max()), "final_robot": final,
-                "final_error": float(np.linalg.norm(final[:3] - poses[-1, :3])), "duration": duration,
-                "controller": self.controller.mode, "gripper": events, "dt": dt}
+                "final_error": float(np.linalg.norm(final[:3] - poses[min(count, len(poses) - 1), :3])),
+                "duration": duration, "controller": self.controller.mode, "gripper": events, "dt": dt}
         return TrackResult(states=measured, info=info)
+
+    def _end_running(self) -> None:
+        """Stop a motion that ``track(until=...)`` left running (before a motion of another kind)."""
+        if self._running is not None:
+            self._running = None
+            with _robot_errors("stopping the motion left running by track(until=...)"):
+                self._stop_motion()
 
     def move_to(self, target: np.ndarray) -> np.ndarray:
         """Move the TCP to a world pose ``(7,)`` (or robot state ``(8,)``, also setting the gripper) with one
@@ -388,6 +466,7 @@ class FrankyEnvironment:
         if with_gripper:
             self._check_openings(checked[7:8])
         local, _ = self._base_frame_poses(checked[None, :7])
+        self._end_running()
         with _robot_errors("move_to"):
             self.robot.move(franky.CartesianMotion(affine_from_pose(local[0]),
                                                    relative_dynamics_factor=self.controller.move_dynamics_factor))
@@ -472,10 +551,26 @@ class FrankyEnvironment:
             if not _is_franky_exception(exc):
                 raise
 
-    def _track_waypoints(self, poses: np.ndarray, velocities: np.ndarray,
-                         dt: float) -> tuple[np.ndarray, float, list]:
+    def _track_waypoints(self, poses: np.ndarray, velocities: np.ndarray, dt: float, count: int, future: Any,
+                         events: list, resume: tuple | None = None) -> tuple[np.ndarray, float, Any]:
+        """One waypoint motion through the whole reference; the first ``count`` instants are measured, and
+        with ``count < T`` the motion is left running (returns the measured states, the robot time and the
+        running gripper command).
+
+        ``resume``: what the previous ``track(until=...)`` left, ``(due, read, end)``: the robot time its sample
+        ``until`` (this reference's first) was due, its last timed read, and when its motion ends. While that
+        motion still runs, the robot has been following it, so this reference's timeline starts at ``due``, not
+        when this call came (the replanning latency, or a stall of the client, does not shift the samples
+        against the robot), and the first waypoint's minimum time is shortened by the lateness (lengthened when
+        the call came before ``due``)."""
         franky = import_franky()
         local, rotation = self._base_frame_poses(poses)
+        now = self._timed_state()
+        start = now[0]
+        reads = [now]
+        if resume is not None and start <= resume[2]:
+            start, reads = resume[0], [resume[1], now]
+        late = now[0] - start
         waypoints = []
         stride = max(1, int(round(self.controller.waypoint_period / dt)))
         previous = 0
@@ -483,36 +578,43 @@ class FrankyEnvironment:
             linear, angular = twist_from_tangent(poses[k], velocities[k])
             state = franky.CartesianState(franky.RobotPose(affine_from_pose(local[k])),
                                           franky.RobotVelocity(franky.Twist(rotation @ linear, rotation @ angular)))
-            minimum_time = franky.Duration(int(round((k - previous) * dt * 1000)))
+            seconds = (k - previous) * dt - (late if previous == 0 else 0.0)
+            minimum_time = franky.Duration(max(1, int(round(seconds * 1000))))
             waypoints.append(franky.CartesianWaypoint(state, minimum_time=minimum_time))
             previous = k
-        measured = np.empty_like(poses)
-        measured[0] = self.robot_state()
-        events: list = []
+        measured = np.empty((count, poses.shape[1]))
+        measured[0] = now[1]
         if not waypoints:
-            return measured, 0.0, events
-        start = self.clock()
-        deadline = time.perf_counter() + (len(poses) - 1) * dt + self.controller.timeout
+            return measured, 0.0, future
+        deadline = time.perf_counter() + max(-late, 0.0) + (count - 1) * dt + self.controller.timeout
         with _robot_errors("track (CartesianWaypointMotion)"):
             self.robot.move(franky.CartesianWaypointMotion(waypoints,
                                                            relative_dynamics_factor=self.controller.dynamics_factor),
                             asynchronous=True)
-            future = self._follow_gripper(poses, 0, None, events)
-            for k in range(1, len(poses)):
+            if late < 0:                    # called before sample 0 was due: the robot is still on its way to it
+                self._wait_until(start, deadline)
+                reads.append(self._timed_state())
+            measured[0] = _state_at(reads, start)
+            future = self._follow_gripper(poses, 0, future, events)
+            for k in range(1, count):
                 self._wait_until(start + k * dt, deadline)
-                measured[k] = self.robot_state()
+                reads.append(self._timed_state())
+                measured[k] = _state_at(reads, start + k * dt)
                 future = self._follow_gripper(poses, k, future, events)
                 self.robot.poll_motion()     # raises the motion's error (reflex, rejection) as soon as it happens
-            while not self.robot.join_motion(0.05):
+            while count == len(poses) and not self.robot.join_motion(0.05):
                 if time.perf_counter() > deadline:
                     self._abort()
                     raise MotionError(f"track: the waypoint motion did not finish {self.controller.timeout:g} s after "
                                       f"the reference's end")
-        self._finish_gripper(poses, future, events)
-        return measured, self.clock() - start, events
+        if count < len(poses):
+            self._resume = (start + count * dt, reads[-1], start + (len(poses) - 1) * dt)
+        return measured, self.clock() - start, future
 
-    def _track_impedance(self, poses: np.ndarray, velocities: np.ndarray,
-                         dt: float) -> tuple[np.ndarray, float, list]:
+    def _track_impedance(self, poses: np.ndarray, velocities: np.ndarray, dt: float, count: int, future: Any,
+                         events: list) -> tuple[np.ndarray, float, Any]:
+        """Stream the reference to an impedance tracking motion; the first ``count`` instants are measured, and
+        with ``count < T`` the motion is left running with sample ``count`` as its target."""
         franky = import_franky()
         local, rotation = self._base_frame_poses(poses)
 
@@ -530,33 +632,38 @@ class FrankyEnvironment:
         motion = franky.CartesianImpedanceTrackingMotion(
             translational_stiffness=self.controller.translational_stiffness,
             rotational_stiffness=self.controller.rotational_stiffness)
-        measured = np.empty_like(poses)
-        measured[0] = self.robot_state()
-        events: list = []
-        end = (len(poses) - 1) * dt
-        deadline = time.perf_counter() + end + self.controller.settle + self.controller.timeout
+        measured = np.empty((count, poses.shape[1]))
+        reads = [self._timed_state()]
+        measured[0] = reads[0][1]
+        whole = count == len(poses)
+        end = (count - 1) * dt + (self.controller.settle if whole else 0.0)
+        deadline = time.perf_counter() + end + self.controller.timeout
         with _robot_errors("track (CartesianImpedanceTrackingMotion)"):
             motion.set_reference(reference_at(0.0))
             self.robot.move(motion, asynchronous=True)
             start = self.clock()
-            future = self._follow_gripper(poses, 0, None, events)
+            future = self._follow_gripper(poses, 0, future, events)
             k = 1
-            while (elapsed := self.clock() - start) < end + self.controller.settle:
+            while True:
+                reads.append(self._timed_state())
+                elapsed = reads[-1][0] - start
+                while k < count and elapsed >= k * dt:
+                    measured[k] = _state_at(reads, start + k * dt)
+                    future = self._follow_gripper(poses, k, future, events)
+                    k += 1
+                if elapsed >= end:
+                    break
                 if time.perf_counter() > deadline:
                     self._abort()
                     raise MotionError("track: the robot clock stopped advancing during impedance tracking")
                 motion.set_reference(reference_at(elapsed / dt))
-                while k < len(poses) and elapsed >= k * dt:
-                    measured[k] = self.robot_state()
-                    future = self._follow_gripper(poses, k, future, events)
-                    k += 1
                 self.robot.poll_motion()
                 time.sleep(0.001)
-            for j in range(k, len(poses)):      # only when the loop never saw these instants (dt < 1 ms)
-                measured[j] = self.robot_state()
-            self._stop_motion()
-        self._finish_gripper(poses, future, events)
-        return measured, self.clock() - start, events
+            if whole:
+                self._stop_motion()
+            else:                               # on its way to sample `count`, where the next reference starts
+                motion.set_reference(reference_at(float(count)))
+        return measured, self.clock() - start, future
 
     def _stop_motion(self) -> None:
         """Stop a running motion and wait for it to end; a preemption is the expected outcome, not an error."""
@@ -635,6 +742,7 @@ class FrankyEnvironment:
         """
         if mode not in GUIDING_MODES:
             raise InvalidInput(f"guiding: mode must be one of {GUIDING_MODES}, got {mode!r}")
+        self._end_running()
         if mode == "none":
             yield
             return
