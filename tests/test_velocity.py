@@ -402,3 +402,21 @@ def dtw_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         step = int(np.argmin([total[i - 1, j - 1], total[i - 1, j], total[i, j - 1]]))
         i, j = (i - 1, j - 1) if step == 0 else (i - 1, j) if step == 1 else (i, j - 1)
     return np.array(pairs[::-1])
+
+
+def test_the_command_line_learns_with_velocities_and_passes_the_first_nominal(tmp_path, capsys):
+    from skillseq.cli import main
+    from skillseq.demonstration import save_demonstrations
+
+    demos = save_demonstrations(tmp_path / "line.demos", line_demonstrations())
+    assert main(["learn", str(demos), "--name", "line", "--frames", "cap", "--components", "3", "--velocities",
+                 "-o", str(tmp_path / "line.skill")]) == 0
+    assert "with velocity features" in capsys.readouterr().out
+    skill = ss.Skill.load(tmp_path / "line.skill")
+    assert skill.model.has_velocities
+    from skillseq.cli.tracking import tracking_arguments, tracking_options
+    import argparse
+    parser = argparse.ArgumentParser()
+    tracking_arguments(parser)
+    assert tracking_options(parser.parse_args(["--lqt-first-nominal", "means"])).first_nominal == "means"
+    assert tracking_options(parser.parse_args([])).first_nominal == lqt.TrackingOptions().first_nominal

@@ -40,6 +40,9 @@ def add_learn(commands) -> None:
                        f"on all samples (default {defaults.initialization})")
     learn.add_argument("--feature-scaling", choices=FEATURE_SCALINGS, default=defaults.feature_scaling,
                        help=f"scaling of the k-means++ features of --initialization kmeans (default {defaults.feature_scaling})")
+    learn.add_argument("--velocities", action="store_true",
+                       help="learn every factor on the pose and its velocity (the tangent bundle; the reproduction "
+                       "then follows the demonstrated speed); default: the paper's position-only model")
     learn.add_argument("-o", "--output", type=Path, required=True, help="skill file to write")
     learn.set_defaults(run=_learn)
 
@@ -80,7 +83,7 @@ def _learn(arguments: argparse.Namespace) -> int:
     regularization = LearningOptions().regularization if arguments.regularization is None else arguments.regularization
     options = LearningOptions(max_iterations=arguments.max_iterations, tol=arguments.tol, regularization=regularization,
                               min_duration_std=arguments.min_duration_std, initialization=arguments.initialization,
-                              feature_scaling=arguments.feature_scaling)
+                              feature_scaling=arguments.feature_scaling, velocities=arguments.velocities)
     skill = Skill.learn(arguments.name, demos, arguments.frames, arguments.components, seed=arguments.seed,
                         branches=arguments.branches, options=options)
     skill.save(arguments.output)
@@ -175,4 +178,4 @@ def _summary(skill) -> str:
     model = skill.model
     return (f"K = {model.n_components}, frames {list(model.frames)}, initial {model.initial_components.tolist()}, "
             f"final {model.final_components.tolist()}, {model.n_edges} edges, mean length {model.mean_length} steps "
-            f"({model.mean_length * skill.dt:.2f} s)")
+            f"({model.mean_length * skill.dt:.2f} s)" + (", with velocity features" if model.has_velocities else ""))

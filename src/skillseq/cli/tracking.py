@@ -8,7 +8,7 @@ import argparse
 def tracking_arguments(parser: argparse.ArgumentParser) -> None:
     """Add every :class:`~skillseq.planning.lqt.TrackingOptions` field and the goal conditioning to ``parser``."""
     from skillseq.planning.lqt import TrackingOptions
-    from skillseq.planning.lqt.options import B_MODES
+    from skillseq.planning.lqt.options import B_MODES, FIRST_NOMINALS
     defaults = TrackingOptions()
     parser.add_argument("--control-weight", type=float, default=defaults.control_weight,
                         help=f"r of the LQT's control cost R = r I: larger is smoother and slower (default "
@@ -23,6 +23,10 @@ def tracking_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"Riccati passes at most (default {defaults.max_passes})")
     parser.add_argument("--lqt-tol", type=float, default=defaults.tol,
                         help=f"the LQT's convergence threshold on the nominal change (default {defaults.tol:g})")
+    parser.add_argument("--lqt-first-nominal", choices=FIRST_NOMINALS, default=defaults.first_nominal,
+                        help="nominal of the LQT's first pass: start = the observed state, means = the planned "
+                        "means, best = both, the lower cost kept, auto = best with velocity targets, start without "
+                        f"(default {defaults.first_nominal})")
     from skillseq.planning.plan import GoalConditioning
     goal = GoalConditioning()
     parser.add_argument("--no-goal-conditioning", action="store_true",
@@ -40,7 +44,8 @@ def tracking_options(arguments: argparse.Namespace):
     from skillseq.planning.lqt import TrackingOptions
     return TrackingOptions(control_weight=arguments.control_weight,
                            terminal_velocity_weight=arguments.terminal_velocity_weight, b_mode=arguments.b_mode,
-                           max_passes=arguments.max_passes, tol=arguments.lqt_tol)
+                           max_passes=arguments.max_passes, tol=arguments.lqt_tol,
+                           first_nominal=arguments.lqt_first_nominal)
 
 
 def goal_conditioning(arguments: argparse.Namespace):
