@@ -100,7 +100,9 @@ def edited(source: Path, target: Path, header_edit=None, arrays: dict | None = N
 
 
 def stored(path: Path, name: str) -> np.ndarray:
-    return dict(archive.read_archive(path, path.suffix[1:] if path.suffix != ".demos" else "demonstrations", 1)[1])[name]
+    kind = path.suffix[1:] if path.suffix != ".demos" else "demonstrations"
+    versions = {"skill": ss.skill.FILE_VERSION, "task": ss.task.FILE_VERSION, "demonstrations": 1}
+    return dict(archive.read_archive(path, kind, versions[kind])[1])[name]
 
 
 LOADERS = {"skill": ss.Skill.load, "task": ss.Task.load, "demos": ss.load_demonstrations}
