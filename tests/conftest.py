@@ -71,3 +71,19 @@ def headless_environment() -> dict[str, str]:
     except ImportError:
         names = ("PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")
     return {name: value for name, value in os.environ.items() if name not in names}
+
+
+def dtw_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dynamic time warping of two position sequences; returns the aligned index pairs."""
+    cost = np.linalg.norm(a[:, None] - b[None], axis=2)
+    total = np.full((len(a) + 1, len(b) + 1), np.inf)
+    total[0, 0] = 0.0
+    for i in range(1, len(a) + 1):
+        for j in range(1, len(b) + 1):
+            total[i, j] = cost[i - 1, j - 1] + min(total[i - 1, j], total[i, j - 1], total[i - 1, j - 1])
+    i, j, pairs = len(a), len(b), []
+    while i > 0 and j > 0:
+        pairs.append((i - 1, j - 1))
+        step = int(np.argmin([total[i - 1, j - 1], total[i - 1, j], total[i, j - 1]]))
+        i, j = (i - 1, j - 1) if step == 0 else (i - 1, j) if step == 1 else (i, j - 1)
+    return np.array(pairs[::-1])

@@ -6,7 +6,7 @@ import skillseq as ss
 from skillseq import synthetic
 from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile, UnknownFrame
 from skillseq.geometry import frames, manifold
-from tests.conftest import baxter_demonstrations
+from tests.conftest import baxter_demonstrations, dtw_pairs
 
 
 @pytest.fixture(scope="module")
@@ -129,22 +129,6 @@ def test_reproduction_needs_the_skill_frames(reach):
         reach.reproduce(ss.State(np.r_[0, 0, 0, 1, 0, 0, 0, 0.08], {"cap": [0, 0, 0, 1, 0, 0, 0]}), goal=np.zeros(8))
 
 
-def _dtw_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dynamic time warping of two position sequences; returns the aligned index pairs."""
-    cost = np.linalg.norm(a[:, None] - b[None], axis=2)
-    total = np.full((len(a) + 1, len(b) + 1), np.inf)
-    total[0, 0] = 0.0
-    for i in range(1, len(a) + 1):
-        for j in range(1, len(b) + 1):
-            total[i, j] = cost[i - 1, j - 1] + min(total[i - 1, j], total[i, j - 1], total[i - 1, j - 1])
-    i, j, pairs = len(a), len(b), []
-    while i > 0 and j > 0:
-        pairs.append((i - 1, j - 1))
-        step = int(np.argmin([total[i - 1, j - 1], total[i - 1, j], total[i, j - 1]]))
-        i, j = (i - 1, j - 1) if step == 0 else (i - 1, j) if step == 1 else (i, j - 1)
-    return np.array(pairs[::-1])
-
-
 def test_baxter_leave_one_out_reproduction():
     """Learn on seven real demonstrations, reproduce the eighth from its first state to its last.
 
@@ -158,7 +142,7 @@ def test_baxter_leave_one_out_reproduction():
         test = demos[held]
         state = ss.State(test.robot[0], {"valve": test.objects["valve"][0], "target": test.objects["target"][0]})
         rep = skill.reproduce(state, goal=test.robot[-1], horizon=test.n_samples)
-        pairs = _dtw_pairs(rep.states[:, :3], test.robot[:, :3])
+        pairs = dtw_pairs(rep.states[:, :3], test.robot[:, :3])
         aligned_position.append(np.linalg.norm(rep.states[pairs[:, 0], :3] - test.robot[pairs[:, 1], :3], axis=1).mean())
         aligned_rotation.append(manifold.orientation_angle(rep.states[pairs[:, 0], :7], test.robot[pairs[:, 1], :7]).mean())
         indexed_position.append(np.linalg.norm(rep.states[:, :3] - test.robot[:, :3], axis=1).mean())

@@ -21,7 +21,7 @@ from skillseq.geometry.velocity import tangent_velocities, velocities_to_local, 
 from skillseq.models.learning import LearningOptions
 from skillseq.planning import lqt
 from skillseq.stats.bundle_product import bundle_product
-from tests.conftest import random_spd
+from tests.conftest import dtw_pairs, random_spd
 
 DT = 0.05
 
@@ -388,21 +388,6 @@ def test_baxter_leave_one_out_with_velocities_meets_the_issue_targets():
     assert end.max() < 1.0      # goal conditioning on the bundle still reaches the goal
 
 
-def dtw_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Aligned index pairs of the dynamic time warping of two position sequences."""
-    cost = np.linalg.norm(a[:, None] - b[None], axis=2)
-    total = np.full((len(a) + 1, len(b) + 1), np.inf)
-    total[0, 0] = 0.0
-    for i in range(1, len(a) + 1):
-        for j in range(1, len(b) + 1):
-            total[i, j] = cost[i - 1, j - 1] + min(total[i - 1, j], total[i, j - 1], total[i - 1, j - 1])
-    i, j, pairs = len(a), len(b), []
-    while i > 0 and j > 0:
-        pairs.append((i - 1, j - 1))
-        step = int(np.argmin([total[i - 1, j - 1], total[i - 1, j], total[i, j - 1]]))
-        i, j = (i - 1, j - 1) if step == 0 else (i - 1, j) if step == 1 else (i, j - 1)
-    return np.array(pairs[::-1])
-
 
 def test_the_command_line_learns_with_velocities_and_passes_the_first_nominal(tmp_path, capsys):
     from skillseq.cli import main
@@ -420,3 +405,18 @@ def test_the_command_line_learns_with_velocities_and_passes_the_first_nominal(tm
     tracking_arguments(parser)
     assert tracking_options(parser.parse_args(["--lqt-first-nominal", "means"])).first_nominal == "means"
     assert tracking_options(parser.parse_args([])).first_nominal == lqt.TrackingOptions().first_nominal
+
+
+def test_a_task_of_velocity_skills_composes_plans_executes_and_saves(tmp_path):
+    """Composition keeps the poses of the factors (the composed model is position-only, docs/theory.md
+    §6.7); the task file keeps each skill's velocity arrays; Alg. 2 runs."""
+    from tests.kinematic_env import KinematicEnvironment
+
+    skill = ss.Skill.learn("line", line_demonstrations(), ["cap"], 3, options=LearningOptions(velocities=True))
+    task = ss.Task.compose([skill])
+    assert not task.model.has_velocities
+    demo = line_demonstrations()[0]
+    result = ss.execute(task, KinematicEnvironment(demo.state_at(0)), goal=demo.robot[-1])
+    assert np.linalg.norm(result.final_state.robot[:3] - demo.robot[-1, :3]) < 1e-3
+    loaded = ss.Task.load(task.save(tmp_path / "line.task"))
+    np.testing.assert_array_equal(loaded.skills[0].model.factor_velocity_means, skill.model.factor_velocity_means)
