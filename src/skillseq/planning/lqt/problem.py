@@ -46,7 +46,7 @@ class Problem(NamedTuple):
     control_weight: float
     terminal_velocity_weight: float
     b1: float
-    velocity_means: np.ndarray | None = None
+    velocity_means: np.ndarray = None  # type: ignore[assignment]  (None: no velocity targets)
 
     @property
     def n_steps(self) -> int:
