@@ -113,10 +113,11 @@ def test_product_is_independent_of_factor_order(seed):
     covs = np.stack([random_spd(rng, 7, 0.1) for _ in range(3)])
     order = rng.permutation(3)
     mean_a, cov_a, report = product_mode(means, covs)
+    mean_b, cov_b, report_b = product_mode(means[order], covs[order])
     # Where J's infimum lies on a cut locus (J jumps there; see stats.product) the point where a run
-    # stopped next to it is not claimed to be unique.
-    assume(not report.on_cut)
-    mean_b, cov_b = gaussian_product(means[order], covs[order])
+    # stopped next to it is not claimed to be unique; either order may be the one that reaches the cut
+    # (seed 3178: one order ends at J = 51.2 off the cut, the other at J = 33.5 on it).
+    assume(not report.on_cut and not report_b.on_cut)
     np.testing.assert_allclose(manifold.log(mean_a, mean_b), 0.0, atol=1e-8)
     np.testing.assert_allclose(cov_a, cov_b, atol=1e-8)
 
