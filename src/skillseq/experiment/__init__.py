@@ -43,10 +43,10 @@ Decisions (docs/experiment.md has the measurements behind them):
   {r, g} did not (6/8; both failures were pegs held 10 mm off the pads' centre).
 * **Instances are not given**: every skill is learned with Table I's K but without its B; the number of
   instances is found from the demonstrations' end poses (:func:`skillseq.models.model_selection.find_branches`;
-  Table I reports the B found next to the paper's). Multi-branch skills keep the k-means++ start with
-  ``feature_scaling="block"`` (:func:`skillseq.models.initialization.sample_features`), not the library's
-  default one-chain-per-instance start: with the latter, sequence selection drops a2 (eq. (4) keeps only
-  one of grasp's four starts after translate, not the side grasp's; docs/model-selection.md).
+  Table I reports the B found next to the paper's), with the library's branch-aware start (one
+  left-right chain per instance, :class:`skillseq.models.learning.LearningOptions`). Sequence selection
+  keeps the side grasp after translate although eq. (4) prices its start 15 nats above the top grasp's:
+  it prunes only pairs into held starts (:mod:`skillseq.selection`; docs/model-selection.md).
 * **Composition** uses ``transition_weighting="relative"``: the "feasibility" weighting of docs/theory.md §10
   divided by the junction's largest row sum (same plans, no underflow, rows stay sub-stochastic). With the paper's
   softmax a junction into a skill with a single initial component (translate, attach, insert) cannot

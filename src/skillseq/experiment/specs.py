@@ -67,8 +67,8 @@ SKILL_SPECS: tuple[SkillSpec, ...] = (
 )
 """Table I (with Table II's figures). insert uses {r, g} instead of the paper's {p, r} (package docstring)."""
 
-LEARNING_OPTIONS = LearningOptions(initialization="kmeans", feature_scaling="block")
-"""Passed to :meth:`Skill.learn` (package docstring)."""
+LEARNING_OPTIONS = LearningOptions()
+"""Passed to :meth:`Skill.learn`: the library's defaults, the branch-aware start for B > 1 (package docstring)."""
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skillseq.models import em_kernel
 from skillseq.stats.logspace import log_probabilities, logsumexp
 
 
@@ -33,8 +34,6 @@ def forward_backward(log_emission: np.ndarray, lengths: np.ndarray, init: np.nda
     """Log-space forward–backward (Baum–Welch E-step), docs/theory.md §6.4, compiled
     (:func:`skillseq.models.em_kernel.forward_backward`); the recursion, arguments and result of
     :func:`forward_backward_reference`, equal to it up to rounding."""
-    from skillseq.models import em_kernel
-
     lengths = np.ascontiguousarray(lengths, dtype=np.int64)
     n_states = len(init)
     target, source = np.nonzero(trans.T)                       # grouped by destination
