@@ -6,10 +6,11 @@ feature with clearance (the cap's bore over the peg), the cell can measure where
 the part ``lift`` m above where it stands, tare the wrist sensor (:mod:`skillseq.sim.wrist`), and along each of the hand's two
 horizontal axes move the part slowly both ways until the sensor feels the contact (the lateral force against
 the motion above ``threshold``); the feature's centre along that axis is the midpoint of the two contact
-positions (a contact's detection lag, the same both ways, cancels). The part is moved to that centre, lowered
-again, and the rest of the reference is tracked shifted by the correction:
+positions (a contact's detection lag, the same both ways, cancels). The part is moved to that centre and set
+down until the feature carries it (the upward force past ``threshold``), and the rest of the reference (the
+release and the retreat) is tracked shifted by the correction from the reference's release pose to there:
 
-    c_a = (p_a⁺ + p_a⁻) / 2     for each axis a,     δ = Σ_a ((c_a − p₀) · a) a
+    c_a = (p_a⁺ + p_a⁻) / 2     for each axis a,     c = p₀ + Σ_a ((c_a − p₀) · a) a
 
 with ``p_a^±`` the TCP positions where contact was felt and ``p₀`` the lifted start. An axis with no contact on
 one side (nothing there within ``reach``) is left uncorrected. This is a scripted execution primitive of the cell
@@ -93,7 +94,7 @@ def centre_on_contact(cell: Cell, controller: ImpedanceController, pose: np.ndar
                       options: Centring, rng: np.random.Generator,
                       hook: Callable[[Cell], None] | None = None) -> np.ndarray:
     """Touch-off centring around the desired placing pose ``pose`` (7,) with gripper reference ``width``; returns
-    the correction δ (3,) (horizontal, m) and leaves the part lowered back at ``pose`` + δ."""
+    the correction δ (3,) (m) from ``pose`` to where the part was set down (and is held)."""
     mover = _Mover(cell, controller, width, quaternion.normalize(np.asarray(pose[3:7], dtype=float)), hook)
     placed = np.asarray(pose[:3], dtype=float)
     # from where the TCP is, not where it is told to be: a part pressed onto the feature lags the reference,
@@ -125,6 +126,13 @@ def centre_on_contact(cell: Cell, controller: ImpedanceController, pose: np.ndar
             shift = float(np.dot((contacts[0] + contacts[1]) / 2 - centre, axis)) * axis
             mover.move(centre, centre + shift, options.speed)
             centre = centre + shift
-    correction = centre - lifted
-    mover.move(centre, placed + correction, options.speed, hold=0.2)
-    return correction
+    # set it down until the feature carries it (the upward force grows past the threshold), and release there
+    def resting() -> bool:
+        return float(options.sensor.read(cell, rng, tare)[2]) > options.threshold
+
+    bottom = centre - np.array([0.0, 0.0, options.lift + options.reach])
+    mover.move(centre, bottom, options.speed / 2, stop=resting, hold=0.0)
+    down = cell.tcp_pose()[:3].copy()
+    down[:2] = centre[:2]
+    mover.move(down, down, options.speed, hold=0.2)
+    return down - placed
