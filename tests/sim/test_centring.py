@@ -52,3 +52,27 @@ def test_release_sample_and_options():
     assert release_sample(np.array([0.048, 0.047])) is None
     with pytest.raises(SimError, match="threshold"):
         Centring(threshold=0.0)
+
+
+def _opening_while_moving(release_skills: tuple[str, ...]):
+    """The empty hand moves 6 cm along x in 1 s while its reference opens from 2 to 8 cm: returns the TCP's x
+    travel (m) when the fingers first measure ≥ 7.5 cm open."""
+    env = SimEnvironment(seed=1, release_skills=release_skills)
+    start = env.cell.robot_state()
+    env.track(np.repeat(np.concatenate([start[:7], [0.02]])[None], 40, axis=0))   # close the hand first
+    start = env.cell.robot_state()
+    reference = np.repeat(np.concatenate([start[:7], [0.02]])[None], 60, axis=0)
+    reference[5:, 0] += np.linspace(0.0, 0.06, 55)
+    reference[5:, 7] = np.linspace(0.02, 0.08, 55)
+    travelled = []
+    env.hook = lambda cell: travelled.append((cell.gripper_width(), cell.tcp_pose()[0] - start[0]))
+    env.track(Reference(states=reference, velocities=np.zeros((60, 7)), dt=0.02, skill="drop", position=0))
+    return next(x for width, x in travelled if width >= 0.075), env
+
+
+def test_a_release_opens_the_hand_before_the_arm_moves_on():
+    moving, _ = _opening_while_moving(())
+    assert moving > 0.02                       # the fingers open while the arm travels
+    held, env = _opening_while_moving(("drop",))
+    assert abs(held) < 0.005                   # the arm waited at the release pose
+    assert env.cell.gripper_width() > 0.075    # and the hand stayed open for the rest

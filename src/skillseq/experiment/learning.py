@@ -186,7 +186,8 @@ def run_single_skill(job: SingleSkillJob) -> SingleSkillResult:
     start_objects = {o: demonstrator.cell.object_pose(o) for o in demonstrator.cell.object_names}
     started_at = demonstrator.cell.time
     env = SimEnvironment.wrap(demonstrator.cell, demonstrator.controller, seed=job.seed, noise=job.noise,
-                              fusion=environment.TRIAL_FUSION, centring=environment.TRIAL_CENTRING)
+                              fusion=environment.TRIAL_FUSION, centring=environment.TRIAL_CENTRING,
+                              release_skills=environment.TRIAL_RELEASE)
     means, _ = skill.global_gaussians(env.observe())
     result = execute(Task.compose([skill]), env, goal=means[job.final])
     env.track(np.repeat(env.cell.robot_state()[None], 2, axis=0), settle=SETTLE)

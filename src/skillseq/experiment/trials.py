@@ -265,7 +265,7 @@ def run_trial_job(job: TrialJob) -> TrialRecord:
     initial = sample_initial_state(rng, cap_state=sequence_cap_state(drawn), defective=task_of(drawn) == "task2")
     true_sequence = sequence_for(initial.cap_state, initial.defective)
     env = SimEnvironment(seed=job.seed, initial=initial, noise=job.noise, fusion=environment.TRIAL_FUSION,
-                         centring=environment.TRIAL_CENTRING)
+                         centring=environment.TRIAL_CENTRING, release_skills=environment.TRIAL_RELEASE)
     recorder = None
     if job.video:
         from skillseq.sim.render import VideoRecorder

@@ -136,3 +136,18 @@ def centre_on_contact(cell: Cell, controller: ImpedanceController, pose: np.ndar
     down[:2] = centre[:2]
     mover.move(down, down, options.speed, hold=0.2)
     return down - placed
+
+
+def open_in_place(cell: Cell, controller: ImpedanceController, pose: np.ndarray, width: float,
+                  hook: Callable[[Cell], None] | None = None, timeout: float = 1.5) -> float:
+    """Hold the TCP at ``pose`` (7,) while the gripper opens to ``width`` (m), until the measured opening is within
+    2 mm of it or ``timeout`` s have passed (the Franka hand's move is a blocking command: the arm waits for it);
+    returns the seconds waited."""
+    mover = _Mover(cell, controller, width, quaternion.normalize(np.asarray(pose[3:7], dtype=float)), hook)
+    position = np.asarray(pose[:3], dtype=float)
+    dt = cell.model.opt.timestep
+    for i in range(int(round(timeout / dt))):
+        mover.step(position)
+        if cell.gripper_width() > width - 0.002:
+            return (i + 1) * dt
+    return timeout

@@ -21,7 +21,7 @@ from skillseq import plausibility
 from skillseq.errors import SimError
 from skillseq.execution import Reference, TrackResult
 from skillseq.sim.cell import Cell
-from skillseq.sim.centring import Centring, centre_on_contact, release_sample
+from skillseq.sim.centring import Centring, centre_on_contact, open_in_place, release_sample
 from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, ImpedanceController, ImpedanceGains, StepHook,
                                      track)
 from skillseq.sim.demonstrator import Waypoint, min_jerk_reference
@@ -66,6 +66,10 @@ observation), which divides the per-observation error by √20 (docs/experiment.
 TRIAL_CENTRING = Centring(skills=("attach",))
 """The main job's touch-off centring: before attach releases the cap over the peg."""
 
+TRIAL_RELEASE = ("re_orient", "translate", "attach", "insert", "drop")
+"""The main job's skills whose release opens the hand in place before the arm moves on (``release_skills``): a
+learned re_orient opened the fingers while backing out and dragged the cap off the platform's edge."""
+
 class SimEnvironment:
     """The cell behind the ``observe``/``track`` protocol.
 
@@ -82,18 +86,23 @@ class SimEnvironment:
         fusion: how many camera frames one observation fuses (:class:`Fusion`; default one).
         centring: touch-off centring of a held part before the references of its skills release it
             (:class:`~skillseq.sim.centring.Centring`; default none).
+        release_skills: skills whose references, once they open the gripper (the release), hold the arm until
+            the fingers have opened (:func:`~skillseq.sim.centring.open_in_place`, as the Franka hand's blocking
+            move), and keep the hand open for the rest; default none (the arm moves while the fingers open).
     """
 
     def __init__(self, seed: int = 0, cap_state: CapState | str | None = None, defective: bool | None = None,
                  initial: InitialState | None = None, layout: CellLayout = DEFAULT_LAYOUT,
                  noise: PerceptionNoise = PerceptionNoise(), gains: ImpedanceGains | None = None,
                  hook: StepHook | None = None,
-                 objects: Sequence[CellObject] = (), fusion: Fusion = Fusion(), centring: Centring | None = None):
+                 objects: Sequence[CellObject] = (), fusion: Fusion = Fusion(), centring: Centring | None = None,
+                 release_skills: tuple[str, ...] = ()):
         self.cell = Cell(layout, tuple(objects))
         self.controller = ImpedanceController(self.cell, gains)
         self.hook = hook
         self.fusion = fusion
         self.centring = centring
+        self.release_skills = tuple(release_skills)
         self.corrections: list[np.ndarray] = []    # the centring's correction (3,) of every centred release
         self.wrist_rng = np.random.default_rng([seed, 1])   # the wrist sensor's noise
         self._held: np.ndarray | None = None      # last commanded robot state (8,) while at rest, None while moving
@@ -106,7 +115,7 @@ class SimEnvironment:
     @classmethod
     def wrap(cls, cell: Cell, controller: ImpedanceController | None = None, seed: int = 0,
              noise: PerceptionNoise = PerceptionNoise(), hook: StepHook | None = None, fusion: Fusion = Fusion(),
-             centring: Centring | None = None) -> SimEnvironment:
+             centring: Centring | None = None, release_skills: tuple[str, ...] = ()) -> SimEnvironment:
         """An environment around an existing, already reset ``cell`` (e.g. one a scripted
         demonstrator has brought into a skill's precondition), without resetting it."""
         env = cls.__new__(cls)
@@ -114,6 +123,7 @@ class SimEnvironment:
         env.controller = controller or ImpedanceController(cell)
         env.hook = hook
         env.fusion, env.centring, env.corrections = fusion, centring, []
+        env.release_skills = tuple(release_skills)
         env.wrist_rng = np.random.default_rng([seed, 1])
         env._held, env._moving = None, False
         env.perception = Perception(cell, np.random.default_rng(seed), noise)
@@ -230,21 +240,24 @@ class SimEnvironment:
         if until is not None and (isinstance(until, bool) or not isinstance(until, (int, np.integer))
                                   or not 1 <= until <= len(states)):
             raise SimError(f"until: expected an integer in 1..{len(states)}, got {until!r}")
-        release = None
-        if (self.centring is not None and until is None and isinstance(reference, Reference)
-                and reference.skill in self.centring.skills):
-            release = release_sample(states[:, 7])
+        skill = reference.skill if isinstance(reference, Reference) and until is None else None
+        centre = self.centring is not None and skill in self.centring.skills
+        release = release_sample(states[:, 7]) if centre or skill in self.release_skills else None
         if release is None or release < 2:
             log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle, until=until)
             logs = [log]
-        else:   # track to the release, centre the part there, track the rest shifted by the correction
+        else:   # track to the release; centre the part there and/or open in place; track the rest
             before = track(self.cell, self.controller, states, dt, hook=self.hook, until=release - 1)
-            correction = centre_on_contact(self.cell, self.controller, states[release - 1, :7],
-                                           float(states[release - 1, 7]), self.centring, self.wrist_rng,
-                                           self.hook)
-            self.corrections.append(correction)
             rest = states[release - 1:].copy()
-            rest[:, :3] += correction
+            if centre:
+                correction = centre_on_contact(self.cell, self.controller, rest[0, :7], float(rest[0, 7]),
+                                               self.centring, self.wrist_rng, self.hook)
+                self.corrections.append(correction)
+                rest[:, :3] += correction
+            if skill in self.release_skills:
+                opened = float(np.clip(rest[:, 7].max(), 0.0, GRIPPER_OPEN))
+                open_in_place(self.cell, self.controller, rest[0, :7], opened, self.hook)
+                rest[:, 7] = opened           # released: the rest of the reference keeps the hand open
             after = track(self.cell, self.controller, rest, dt, hook=self.hook, settle=settle)
             logs = [before, after]
         self._moving = until is not None and until < len(states)
