@@ -102,11 +102,11 @@ def trial(skill: Skill, name: str, obj: str, instance: str, final: int, seed: in
 
 
 def fell(pusher: Pusher, obj: str) -> str:
-    """A note for a failure's reason when the pushed object dropped more than 2 cm after the push (it was
-    pushed off the platform's edge: no grasp of the skill's instance can succeed then)."""
+    """A note for a failure's reason when the pushed object dropped more than 2 cm after the push: pushed off
+    the platform's edge (a cap standing 3 cm from it for the side grasp), or knocked over."""
     if pusher.height is None or pusher.lowest > pusher.height - 0.02:
         return ""
-    return f" (the push moved the {obj} off its support: it fell {100 * (pusher.height - pusher.lowest):.1f} cm)"
+    return f" (the {obj} fell {100 * (pusher.height - pusher.lowest):.1f} cm after the push)"
 
 
 def percentile(values: list[float], q: float) -> float:
