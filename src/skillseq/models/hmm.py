@@ -77,13 +77,14 @@ def forward_backward_reference(log_emission: np.ndarray, lengths: np.ndarray, in
     last = log_alpha[np.arange(n_sequences), lengths - 1]
     log_likelihood = logsumexp(last, axis=1)
     inside = np.arange(horizon)[None, :] < lengths[:, None]                           # (M, T)
-    gamma = np.where(inside[..., None], np.exp(log_alpha + log_beta - log_likelihood[:, None, None]), 0.0)
+    # masked before exp: past a sequence's length ℓα runs on over padding and may exceed log p(ξ)
+    gamma = np.exp(np.where(inside[..., None], log_alpha + log_beta - log_likelihood[:, None, None], -np.inf))
     # ζ_t(h, k) on the edges only: (M, T−1, E)
     has_successor = (np.arange(horizon - 1)[None, :] < (lengths - 1)[:, None])
     source, target = forward_edges.source, forward_edges.target
     log_zeta = (log_alpha[:, :-1, source] + forward_edges.log_weight
                 + (log_emission[:, 1:] + log_beta[:, 1:])[:, :, target] - log_likelihood[:, None, None])
-    zeta = np.where(has_successor[..., None], np.exp(log_zeta), 0.0).sum(axis=(0, 1))
+    zeta = np.exp(np.where(has_successor[..., None], log_zeta, -np.inf)).sum(axis=(0, 1))
     counts = np.zeros((n_states, n_states))
     counts[source, target] = zeta
     return Posteriors(gamma=gamma, transition_counts=counts, log_likelihood=log_likelihood)
