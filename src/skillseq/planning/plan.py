@@ -22,6 +22,9 @@ recursion only the components that can emit an observed row are evaluated (initi
 for ξ_T), after it those on s*.
 Replanning from inside a segment (``current=(k, e)``: the robot has spent e steps in component k) starts
 s* in k with the remaining duration ``p_k(e + d) / P(d_k > e)`` (docs/realtime.md).
+
+Why one file of just over 400 lines: it is the one planning path (frames, emissions, Viterbi, goal
+conditioning) that Skill, Task and execute share; its caches and its options read best beside the steps they serve.
 """
 
 from __future__ import annotations
