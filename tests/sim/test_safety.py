@@ -73,6 +73,35 @@ def test_a_joint_on_its_limit_is_named(cell):
     assert cell.safety.events == {}
 
 
+# the Panda's joint velocity limits, rad/s, joints 1-7 (Franka Emika's datasheet), written here independently
+PANDA_JOINT_SPEED = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+
+
+def test_joint_speeds_are_measured_against_the_pandas_limits(cell):
+    m, d = cell.model, cell.data
+    dof = [m.jnt_dofadr[m.joint(f"joint{i}").id] for i in range(1, 8)]
+    d.qvel[dof] = 0.9 * PANDA_JOINT_SPEED                  # fast, but within every limit
+    cell.safety.step()
+    assert cell.safety.over_speed_seconds == 0.0
+    np.testing.assert_allclose(cell.safety.peak_joint_speed, 0.9 * PANDA_JOINT_SPEED)
+    d.qvel[dof] = 0.0
+    d.qvel[dof[6]] = -3.0                                  # joint 7 backwards past its 2.61 rad/s
+    cell.safety.step()
+    cell.safety.step()
+    assert cell.safety.over_speed_seconds == pytest.approx(2 * m.opt.timestep)
+    assert cell.safety.peak_speed_ratio == pytest.approx(3.0 / 2.61)
+    assert cell.safety.events == {}                        # measured, not (yet) an event that fails a skill
+    cell.safety.clear()
+    assert cell.safety.over_speed_seconds == 0.0 and cell.safety.peak_speed_ratio == 0.0
+
+
+def test_holding_still_stays_far_below_the_joint_speed_limits(cell):
+    controller = ImpedanceController(cell)
+    track(cell, controller, np.repeat(cell.robot_state()[None], 10, axis=0))
+    assert cell.safety.over_speed_seconds == 0.0
+    assert cell.safety.peak_speed_ratio < 0.05
+
+
 def test_predicates_fail_a_skill_and_the_task_with_the_cause(cell):
     start = {name: cell.object_pose(name) for name in ("cap", "peg")}
     pose_arm(cell, FOREARM_ON_FLOOR)

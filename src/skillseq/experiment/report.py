@@ -53,6 +53,8 @@ def tables(records: dict[str, SkillRecord], composed: dict, reproduction: dict, 
         causes = Counter(t.cause for t in runs if not t.success)
         success.append({"sequence": sequence, "skills": " + ".join(SEQUENCES[sequence]),
                         "trials": len(runs), "successes": sum(t.success for t in runs),
+                        "successes_within_speed": sum(t.success and t.over_speed_seconds == 0 for t in runs),
+                        "peak_speed_ratio": max((t.peak_speed_ratio for t in runs), default=None),
                         "causes": dict(causes.most_common()),
                         "selected_as_rule": sum(t.selected == t.rule for t in runs),
                         "chosen_as_true": sum(t.chosen_sequence == t.true_sequence for t in runs),
@@ -102,12 +104,14 @@ def render_markdown(tables: dict) -> str:
                      f"| {r['K_f']} / {p['K_f']} | {r['T']} / {p['T']} | {_f(r['t_compose'], 3)} / {p['compose']} "
                      f"| {_f(r['t_plan'], 3)} / {p['plan']} | {_f(r['t_plan_trials'], 3)} |")
     lines += ["", f"## Task execution in the cell (Alg. 2, perception: {perception})", "",
-              "| sequence | composed as | chosen = true | selected = rule | successes | failure causes | wall [s] "
-              "| simulated [s] |", "|---|---|---|---|---|---|---|---|"]
+              "| sequence | composed as | chosen = true | selected = rule | successes | of them within the joint "
+              "speed limits | largest joint speed / limit | failure causes | wall [s] | simulated [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in tables["success"]:
         causes = "; ".join(f"{cause} ×{n}" for cause, n in r["causes"].items()) or "–"
         lines.append(f"| {r['sequence']} | {r['skills']} | {r['chosen_as_true']}/{r['trials']} "
-                     f"| {r['selected_as_rule']}/{r['trials']} | {r['successes']}/{r['trials']} | {causes} "
+                     f"| {r['selected_as_rule']}/{r['trials']} | {r['successes']}/{r['trials']} "
+                     f"| {r['successes_within_speed']}/{r['successes']} | {_f(r['peak_speed_ratio'], 2)} | {causes} "
                      f"| {_f(r['wall_seconds'], 1)} | {_f(r['sim_seconds'], 1)} |")
     return "\n".join(lines) + "\n"
 

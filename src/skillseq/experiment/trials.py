@@ -134,6 +134,9 @@ class TrialRecord:
         skills: one :class:`SkillVerdict` per executed skill.
         plan_seconds: the plan time of every composed sub-sequence; selection_seconds: CPU s of the selection.
         wall_seconds, sim_seconds: the execution's wall and simulated time.
+        peak_speed_ratio, over_speed_seconds: the largest joint speed over the Panda's limit for that joint, and
+            the simulated s any joint spent above its limit, since the trial's reset
+            (:class:`skillseq.sim.safety.SafetyMonitor`; measured, not yet part of the verdict).
         trajectory: planned and executed states (``keep_trajectory`` only); video: the rendered file.
     """
 
@@ -155,6 +158,8 @@ class TrialRecord:
     selection_seconds: float = 0.0
     wall_seconds: float = 0.0
     sim_seconds: float = 0.0
+    peak_speed_ratio: float = 0.0
+    over_speed_seconds: float = 0.0
     trajectory: Trajectory | None = None
     video: str | None = None
 
@@ -350,7 +355,8 @@ def run_trial_job(job: TrialJob) -> TrialRecord:
         inspected_defective=inspection.defective, chosen_sequence=chosen, selected=list(selected), rule=rule,
         success=success, reason=reason, cause=cause, skills=skills, plan_seconds=plan_seconds,
         selection_seconds=selection_seconds, wall_seconds=time.perf_counter() - start_wall,
-        sim_seconds=env.cell.time - start_sim, trajectory=trajectory, video=video)
+        sim_seconds=env.cell.time - start_sim, peak_speed_ratio=env.cell.safety.peak_speed_ratio,
+        over_speed_seconds=env.cell.safety.over_speed_seconds, trajectory=trajectory, video=video)
 
 
 def run_trial(report: str | Path, sequence: str, seed: int, video: str | Path | None = None,

@@ -6,6 +6,11 @@ convex-hull collision geoms) and anything outside the robot is a collision, and 
 :class:`SafetyMonitor` records each kind of event once, with the time it began and how long it
 lasted, so that predicates can fail a skill (:func:`skillseq.sim.predicates.safe_since`) with the
 cause named.
+
+Joint speeds are measured too: the largest |q̇_j| of every arm joint and the time any joint spends above
+:data:`JOINT_SPEED_LIMITS` (a real Panda stops on a joint velocity violation). They are reported
+(:attr:`SafetyMonitor.peak_joint_speed`, :attr:`SafetyMonitor.over_speed_seconds`, the main job's
+tables) but do not fail a skill yet: the learned references' first steps exceed them (docs/experiment.md).
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ ARM_LINKS = tuple(f"link{i}" for i in range(1, 8))
 ROBOT_BODIES = ("link0", *ARM_LINKS, "hand", "left_finger", "right_finger")
 LIMIT_MARGIN = 0.005
 """rad from either end of a joint's range that counts as riding the limit."""
+JOINT_SPEED_LIMITS = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+"""rad/s: the Panda's joint velocity limits, joints 1–7 (Franka Emika's datasheet)."""
 
 
 @dataclass
@@ -48,10 +55,20 @@ class SafetyMonitor:
         self._qpos = model.jnt_qposadr[joints]
         self._low = model.jnt_range[joints, 0] + LIMIT_MARGIN
         self._high = model.jnt_range[joints, 1] - LIMIT_MARGIN
-        self.events: dict[str, SafetyEvent] = {}
+        self._dof = model.jnt_dofadr[joints]
+        self.clear()
 
     def clear(self) -> None:
-        self.events = {}
+        self.events: dict[str, SafetyEvent] = {}
+        self.peak_joint_speed = np.zeros(len(ARM_JOINTS))
+        """(7,) rad/s: the largest |q̇_j| of each arm joint since the last :meth:`clear`."""
+        self.over_speed_seconds = 0.0
+        """Simulated s since the last :meth:`clear` during which a joint exceeded :data:`JOINT_SPEED_LIMITS`."""
+
+    @property
+    def peak_speed_ratio(self) -> float:
+        """max_j peak |q̇_j| / limit_j since the last :meth:`clear` (above 1: a real Panda would have stopped)."""
+        return float(np.max(self.peak_joint_speed / JOINT_SPEED_LIMITS))
 
     def step(self) -> None:
         """Record the unsafe events of the current physics state (call after ``mj_step``)."""
@@ -68,6 +85,10 @@ class SafetyMonitor:
         q = d.qpos[self._qpos]
         for j in np.flatnonzero((q < self._low) | (q > self._high)):
             self._note(f"{ARM_JOINTS[j]} on its limit", d.time, dt)
+        speed = np.abs(d.qvel[self._dof])
+        np.maximum(self.peak_joint_speed, speed, out=self.peak_joint_speed)
+        if np.any(speed > JOINT_SPEED_LIMITS):
+            self.over_speed_seconds += dt
 
     def _note(self, what: str, time: float, dt: float) -> None:
         event = self.events.get(what)
