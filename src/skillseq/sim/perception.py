@@ -34,6 +34,7 @@ from skillseq.errors import SimError
 from skillseq.geometry import manifold, quaternion
 from skillseq.sim.cell import Cell
 from skillseq.sim.scene import CapState
+from skillseq.stats.gaussian import karcher_mean
 
 
 @dataclass(frozen=True)
@@ -186,16 +187,15 @@ class Perception:
         return Inspection(classify_cap_state(observed), defective, observed)
 
 
-def fuse_poses(poses: np.ndarray, iterations: int = 4) -> np.ndarray:
+def fuse_poses(poses: np.ndarray) -> np.ndarray:
     """Mean pose (7,) of readings ``poses`` (n, 7) of one object: the mean position and the Karcher mean of the
-    orientations on S³, ``q̄ ← Exp_q̄(1/n Σ Log_q̄(q_i))`` from the first reading (a few iterations converge for
-    readings a few degrees apart). Averaging n independent readings divides their RMS error by √n; an error
-    common to all of them (a calibration error) stays."""
+    orientations on S³ (:func:`skillseq.stats.gaussian.karcher_mean`, started from the first reading), with a
+    non-negative scalar part. Averaging n independent readings divides their RMS error by √n; an error common
+    to all of them (a calibration error) stays."""
     poses = np.asarray(poses, dtype=float)
     if poses.ndim != 2 or poses.shape[1] != 7 or len(poses) == 0:
         raise SimError(f"poses to fuse must have shape (n, 7) with n ≥ 1, got {poses.shape}")
-    mean = poses[0].copy()
-    for _ in range(iterations):
-        mean = manifold.exp(mean, manifold.log(mean, poses).mean(axis=0))
-    q = mean[3:7]
-    return np.concatenate([poses[:, :3].mean(axis=0), q if q[0] >= 0 else -q])
+    mean = karcher_mean(poses, initial=poses[0])
+    if mean[3] < 0:
+        mean[3:7] *= -1
+    return mean
