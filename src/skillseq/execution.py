@@ -89,7 +89,11 @@ class TrackResult:
 
 @runtime_checkable
 class Environment(Protocol):
-    """A robot (or simulator) that Alg. 2 drives: it can be observed and can track references."""
+    """A robot (or simulator) that Alg. 2 drives: it can be observed and can track references.
+
+    An environment may have an attribute ``speed_limits`` (a :class:`skillseq.planning.timing.SpeedLimits`,
+    e.g. :class:`skillseq.sim.environment.SimEnvironment`): it then follows a reference faster than those limits
+    more slowly along the same path, and :func:`execute` does not warn about such references."""
 
     def observe(self) -> State:
         """The current system state: robot state and the world poses of the objects."""
@@ -321,8 +325,9 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         step_timings["lqt"] = time.perf_counter() - tic
         reference = Reference(states=solution.states, velocities=solution.velocities, dt=skill.dt, skill=skill.name,
                               position=position)
-        plausibility.check_speeds(reference.states, skill.dt, f"skill {position} '{skill.name}': reference",
-                                  stacklevel=2)
+        if getattr(env, "speed_limits", None) is None:    # an environment with limits time-scales the reference
+            plausibility.check_speeds(reference.states, skill.dt, f"skill {position} '{skill.name}': reference",
+                                      stacklevel=2)
         tic = time.perf_counter()
         cycles: tuple[ReplanCycle, ...] = ()
         if replan is None:

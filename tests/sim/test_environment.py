@@ -176,3 +176,38 @@ def test_fused_pose_is_the_mean_position_and_rotation():
     assert _quat_angle(fused[3:], base) < 1e-9
     with pytest.raises(SimError, match=r"\(n, 7\)"):
         fuse_poses(np.zeros((0, 7)))
+
+
+def _quarter_turn(env: SimEnvironment, n: int = 11) -> np.ndarray:
+    """The hand turned 90° about the vertical in (n − 1) · 20 ms, 7.9 rad/s at n = 11 (three times the Panda's
+    Cartesian limit)."""
+    start = env.cell.robot_state()
+    angles = np.linspace(0.0, np.pi / 2, n)
+    turn = np.stack([np.cos(angles / 2), 0 * angles, 0 * angles, np.sin(angles / 2)], axis=1)
+    states = np.repeat(start[None], n, axis=0)
+    for k, q in enumerate(turn):                      # world-frame rotation about z: q ⊗ q_start
+        w, x, y, z = q
+        a = start[3:7]
+        states[k, 3:7] = [w * a[0] - z * a[3], w * a[1] - z * a[2], w * a[2] + z * a[1], w * a[3] + z * a[0]]
+    return states
+
+
+def test_a_reference_too_fast_for_the_robot_is_followed_slower_along_the_same_path():
+    env = SimEnvironment(seed=0, noise=PerceptionNoise.none())
+    states = _quarter_turn(env)
+    began = env.cell.time
+    result = env.track(states, settle=0.3)
+    assert result.states.shape == (11, 8)
+    durations = result.info["durations"]
+    # 90° at no more than 1 rad/s (the cell's REFERENCE_SPEED_LIMITS) takes at least π/2 s instead of 0.2 s
+    assert durations.sum() >= np.pi / 2 - 1e-9
+    assert env.cell.time - began == pytest.approx(durations.sum() + 0.3, abs=1e-6)
+    assert env.cell.safety.peak_speed_ratio < 1.0 and not env.cell.safety.since(0.0)
+    turned = 2 * np.arccos(min(1.0, abs(float(np.dot(result.info["final_robot"][3:7], states[-1, 3:7])))))
+    assert turned < 0.02
+    fast = SimEnvironment(seed=0, noise=PerceptionNoise.none(), speed_limits=None)
+    fast_result = fast.track(_quarter_turn(fast), settle=0.3)
+    np.testing.assert_allclose(fast_result.info["durations"], 0.02)
+    assert fast.cell.safety.peak_speed_ratio > env.cell.safety.peak_speed_ratio
+    with pytest.raises(SimError, match="speed_limits"):
+        SimEnvironment(seed=0, speed_limits=(0.5, 1.0))

@@ -1,4 +1,5 @@
-"""The cell watches what a real Panda would stop on: an arm link touching anything, a joint on its limit."""
+"""The cell watches what a real Panda would stop on: an arm link touching anything, a joint on its limit or over
+its speed limit."""
 
 from __future__ import annotations
 
@@ -90,7 +91,10 @@ def test_joint_speeds_are_measured_against_the_pandas_limits(cell):
     cell.safety.step()
     assert cell.safety.over_speed_seconds == pytest.approx(2 * m.opt.timestep)
     assert cell.safety.peak_speed_ratio == pytest.approx(3.0 / 2.61)
-    assert cell.safety.events == {}                        # measured, not (yet) an event that fails a skill
+    assert list(cell.safety.events) == ["joint7 over its speed limit"]   # an event that fails the skill
+    assert cell.safety.events["joint7 over its speed limit"].duration == pytest.approx(2 * m.opt.timestep)
+    verdict = predicates.safe_since(cell, 0.0)
+    assert not verdict and "joint7 over its speed limit" in verdict.reason
     cell.safety.clear()
     assert cell.safety.over_speed_seconds == 0.0 and cell.safety.peak_speed_ratio == 0.0
 

@@ -136,7 +136,7 @@ class TrialRecord:
         wall_seconds, sim_seconds: the execution's wall and simulated time.
         peak_speed_ratio, over_speed_seconds: the largest joint speed over the Panda's limit for that joint, and
             the simulated s any joint spent above its limit, since the trial's reset
-            (:class:`skillseq.sim.safety.SafetyMonitor`; measured, not yet part of the verdict).
+            (:class:`skillseq.sim.safety.SafetyMonitor`; a joint over its limit fails the skill).
         trajectory: planned and executed states (``keep_trajectory`` only); video: the rendered file.
     """
 

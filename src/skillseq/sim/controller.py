@@ -11,6 +11,17 @@ armature), ``c`` the bias forces (gravity + Coriolis/centrifugal, MuJoCo's ``qfr
     τ_null = (I − Jᵀ J̄ᵀ) (K_n (q_rest − q) − D_n q̇),  J̄ = M⁻¹ Jᵀ Λ   posture term in the null space
     τ      = Jᵀ F + c + τ_null,   clipped to the Panda's limits (±87 N·m joints 1–4, ±12 joints 5–7)
 
+Near a singular configuration (the shoulder's joints 1 and 3, or the wrist's 5 and 7, aligned) staying on a
+path can take joint speeds far above the robot's limits for a modest TCP speed; a joint faster than
+``speed_margin`` times its limit :data:`~skillseq.sim.scene.JOINT_SPEED_LIMITS` is braked by
+
+    τ_j −= d_s · M_jj · (|q̇_j| − speed_margin · q̇_max,j) · sign(q̇_j)
+
+(``d_s`` = ``speed_damping``, 1/s; ``M_jj`` the joint's own inertia), at the cost of tracking there. Then,
+as libfranka does with a torque command, the commanded part ``τ − c`` changes by at most
+:data:`TORQUE_RATE_LIMIT` (1000 N·m/s) from one step to the next (the first step after a reset of the cell
+starts the loop unlimited).
+
 ``K = diag(k_p·I₃, k_r·I₃)`` and ``D = diag(d_p·I₃, d_r·I₃)`` act on the error *accelerations*
 (1/s², 1/s), so the closed loop in free space is a decoupled critically damped 2nd-order system per
 axis; in contact the robot is a spring of stiffness ``Λ K`` (≈ 400–1000 N/m in translation at the
@@ -18,7 +29,8 @@ default gains, since Λ ≈ 1–2.5 kg there). Defaults: ``k_p = k_r = 400 s⁻�
 3.2 Hz), ``d = 2·ω = 40 s⁻¹`` (ζ = 1), ``K_n = 10 N·m/rad``, ``D_n = 2 N·m·s/rad``.
 
 References come at 50 Hz (``dt = 0.02``): each physics step interpolates them (positions and the
-gripper linearly, orientations by slerp) and uses the segment's velocity as feed-forward ``v_d, ω_d``.
+gripper linearly, orientations by slerp) and uses the segment's velocity as feed-forward ``v_d, ω_d``; a
+time-scaled reference gives each segment its own duration (:func:`track`'s ``durations``).
 
 Gripper: the hand's width servo (``scene``) tracks an actuator target derived from the reference
 width ``w_ref`` like the Franka hand's ``grasp(width, force)``: a reference below
@@ -37,14 +49,21 @@ import numpy as np
 
 from skillseq.errors import SimError
 from skillseq.geometry import manifold, quaternion
+from skillseq.planning.timing import SpeedLimits
 from skillseq.sim.cell import Cell
-from skillseq.sim.scene import HOME_QPOS
+from skillseq.sim.scene import HOME_QPOS, JOINT_SPEED_LIMITS
 
 REFERENCE_DT = 0.02  # s, 50 Hz as in the paper
 TORQUE_LIMITS = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])  # N·m
+TORQUE_RATE_LIMIT = 1000.0  # N·m/s per joint, the Panda's limit (libfranka rate-limits commands to it)
 GRASP_BELOW = 0.075  # m: reference widths below this mean "grasping"
 GRASP_SQUEEZE = 0.02  # m: servo target = reference − squeeze while grasping
 GRIPPER_OPEN = 0.08  # m
+REFERENCE_SPEED_LIMITS = SpeedLimits(linear=0.5, angular=1.0)
+"""The TCP speeds (m/s, rad/s) the cell follows references at most (time-scaled where they ask for more,
+:func:`skillseq.planning.timing.time_scaling`) and the demonstrator's scripts move at most: below the Panda's
+Cartesian limits (1.7 m/s, 2.5 rad/s), which do not keep its joints within theirs near the wrist's
+alignments (docs/simulation.md, "Speed limits")."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +76,8 @@ class ImpedanceGains:
     damping_rotation: float = 40.0        # d_r, 1/s
     nullspace_stiffness: float = 10.0     # K_n, N·m/rad
     nullspace_damping: float = 2.0        # D_n, N·m·s/rad
+    speed_margin: float = 0.7             # fraction of a joint's speed limit above which it is braked
+    speed_damping: float = 50.0           # d_s, 1/s
     rest_posture: np.ndarray = field(default_factory=lambda: HOME_QPOS.copy())  # q_rest, rad (7,)
 
 
@@ -99,6 +120,9 @@ class ImpedanceController:
         self._d = np.array([g.damping_position] * 3 + [g.damping_rotation] * 3)
         self._rest = np.asarray(g.rest_posture, dtype=float)
         self._eye6 = 1e-6 * np.eye(6)
+        self._inertia = np.zeros((nv, nv))
+        self._commanded: np.ndarray | None = None   # τ − c of the last step (torque rate limit)
+        self._commanded_at = -np.inf
 
     def torques(self, pose_d: np.ndarray, twist_d: np.ndarray | None = None) -> np.ndarray:
         """Joint torques (7,) in N·m for desired TCP pose ``pose_d`` (7,) and twist ``twist_d`` (6,)
@@ -125,12 +149,24 @@ class ImpedanceController:
         posture = g.nullspace_stiffness * (self._rest - d.qpos[self._qpos]) - g.nullspace_damping * qvel
         jbar_t = lam @ self._minv_jt[:, dof]                           # J̄ᵀ = Λ J M⁻¹ (6×7)
         tau = j.T @ (wrench - jbar_t @ posture) + posture + d.qfrc_bias[dof]
+        excess = np.abs(qvel) - g.speed_margin * JOINT_SPEED_LIMITS
+        if np.any(excess > 0):                                         # rare: near a singular configuration
+            mujoco.mj_fullM(m, d, self._inertia)
+            inertia = np.diag(self._inertia)[dof]
+            tau -= g.speed_damping * inertia * np.maximum(excess, 0.0) * np.sign(qvel)
         return np.clip(tau, -TORQUE_LIMITS, TORQUE_LIMITS)
 
     def apply(self, pose_d: np.ndarray, twist_d: np.ndarray | None, width_reference: float) -> None:
         """Write arm torques and the gripper servo target into ``data.ctrl``."""
         d = self.cell.data
-        d.ctrl[:7] = self.torques(pose_d, twist_d)
+        tau = self.torques(pose_d, twist_d)
+        bias = d.qfrc_bias[self._dof]
+        if self._commanded is not None and d.time >= self._commanded_at:   # not the first step after a reset
+            most = TORQUE_RATE_LIMIT * self.cell.model.opt.timestep
+            tau = np.clip(np.clip(tau - bias, self._commanded - most, self._commanded + most) + bias,
+                          -TORQUE_LIMITS, TORQUE_LIMITS)
+        self._commanded, self._commanded_at = tau - bias, d.time
+        d.ctrl[:7] = tau
         d.ctrl[self.cell.gripper_actuator] = gripper_target(width_reference)
 
 
@@ -156,22 +192,26 @@ class TrackLog:
 StepHook = Callable[[Cell], None]
 
 
-def reference_twists(reference: np.ndarray, dt: float) -> np.ndarray:
-    """Segment velocities (T, 6) = [v, ω] of a pose reference (T, ≥7): finite differences forward,
-    the last sample at rest."""
+def reference_twists(reference: np.ndarray, dt: float | np.ndarray) -> np.ndarray:
+    """Segment velocities (T, 6) = [v, ω] of a pose reference (T, ≥7) whose segments last ``dt`` s (a number, or
+    (T−1,) one per segment): finite differences forward, the last sample at rest."""
     twists = np.zeros((len(reference), 6))
     if len(reference) > 1:
-        twists[:-1, :3] = np.diff(reference[:, :3], axis=0) / dt
-        twists[:-1, 3:] = rotation_vector(reference[:-1, 3:7], reference[1:, 3:7]) / dt
+        seconds = np.broadcast_to(np.asarray(dt, dtype=float), (len(reference) - 1,))[:, None]
+        twists[:-1, :3] = np.diff(reference[:, :3], axis=0) / seconds
+        twists[:-1, 3:] = rotation_vector(reference[:-1, 3:7], reference[1:, 3:7]) / seconds
     return twists
 
 
 def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt: float = REFERENCE_DT,
-          hook: StepHook | None = None, settle: float = 0.0, until: int | None = None) -> TrackLog:
+          hook: StepHook | None = None, settle: float = 0.0, until: int | None = None,
+          durations: np.ndarray | None = None) -> TrackLog:
     """Track ``reference`` (T, 8) = [x, y, z, qw, qx, qy, qz, width] sampled every ``dt`` s.
 
     Between samples k and k+1 the desired pose is interpolated at every physics step; the state is
-    recorded at each sample instant (the first record is the state before moving). After the last
+    recorded at each sample instant (the first record is the state before moving). ``durations`` (≥ T−1,)
+    gives each segment its own length in seconds instead of ``dt`` (a time-scaled reference,
+    :func:`skillseq.planning.timing.segment_durations`); the records stay one per sample. After the last
     sample the controller holds it for ``settle`` more seconds. ``hook(cell)`` runs after every
     physics step (video recording). ``until=n`` stops after the interval from sample n − 1 to sample n
     (n records, instants 0 … n − 1, no settling; the log's reference is the first n samples): the robot is
@@ -185,8 +225,13 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
         if np.dot(reference[k, 3:7], reference[k - 1, 3:7]) < 0:
             reference[k, 3:7] *= -1
     m, d = cell.model, cell.data
-    steps_per_sample = max(1, int(round(dt / m.opt.timestep)))
-    twists = reference_twists(reference, dt)
+    if durations is None:
+        durations = np.full(max(len(reference) - 1, 0), dt)
+    durations = np.asarray(durations, dtype=float)[:max(len(reference) - 1, 0)]
+    if len(durations) != max(len(reference) - 1, 0) or not np.all(durations > 0):
+        raise SimError(f"durations: expected {len(reference) - 1} positive seconds, got {np.shape(durations)}")
+    steps = np.maximum(1, np.round(durations / m.opt.timestep).astype(int))
+    twists = reference_twists(reference, steps * m.opt.timestep)
     robot, errors = [], []
     objects = {name: [] for name in cell.object_names}
     contacts = {name: [] for name in cell.object_body}
@@ -200,7 +245,6 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
             touches.append(cell.finger_contacts(name))
         errors.append(float(np.linalg.norm(reference[k, :3] - state[:3])))
 
-    fractions = np.arange(1, steps_per_sample + 1) / steps_per_sample
     for k in range(len(reference) if until is None else until):
         record(k)
         last = k == len(reference) - 1
@@ -212,7 +256,8 @@ def track(cell: Cell, controller: ImpedanceController, reference: np.ndarray, dt
             twist = np.zeros(6)
         else:
             b = reference[k + 1]
-            n_steps = steps_per_sample
+            n_steps = int(steps[k])
+            fractions = np.arange(1, n_steps + 1) / n_steps
             poses = np.concatenate([a[:3] + fractions[:, None] * (b[:3] - a[:3]),
                                     slerp(a[3:7], b[3:7], fractions)], axis=1)
             widths = a[7] + fractions * (b[7] - a[7])

@@ -2,7 +2,8 @@
 
 For every skill instance a script reads the true object poses at the skill's start, places
 via-points in the object frames (jittered by a few mm/cm), turns them into a 50 Hz reference of
-minimum-jerk segments whose durations are scaled by a random speed factor in [0.8, 1.2], and executes
+minimum-jerk segments whose durations are scaled by a random speed factor in [0.8, 1.2] (and lengthened where
+the fastest teacher would exceed the cell's TCP speed limits, so that no joint exceeds its own), and executes
 it **through the same impedance controller** (:func:`skillseq.sim.controller.track`) that the planner
 uses; the robot state and the object poses are recorded at 50 Hz. Learning sees only the recordings.
 
@@ -30,19 +31,23 @@ from skillseq.errors import InvalidInput, SimError
 from skillseq.geometry import frames, quaternion
 from skillseq.sim import skills as sk
 from skillseq.sim.cell import Cell
-from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, ImpedanceController, StepHook, TrackLog, slerp,
-                                     track)
+from skillseq.planning.timing import SpeedLimits
+from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, REFERENCE_SPEED_LIMITS, ImpedanceController,
+                                     StepHook, TrackLog, slerp, track)
 from skillseq.sim.predicates import Verdict, skill_succeeded
 from skillseq.sim.scene import CapState, InitialState, rotation_about, sample_initial_state
 
-DEMONSTRATOR_VERSION = 3
+DEMONSTRATOR_VERSION = 4
 """Bumped whenever the scripts, the cell or the controller change what a seed records (caches of
 demonstrations, e.g. :mod:`skillseq.experiment`'s, are keyed by it). 2: re_orient ends in the ready pose;
-3: arm links collide, station and container moved clear of them, side grasp closes along −y."""
+3: arm links collide, station and container moved clear of them, side grasp closes along −y; 4: segments
+within :data:`~skillseq.sim.controller.REFERENCE_SPEED_LIMITS` (the scripts had turned the hand at up to
+5 rad/s, driving wrist joints to 2.1× their speed limits), torque rate limited."""
 
 CLOSED = 0.0          # reference width that closes the gripper (the servo force limit decides the grip)
 SPEED_RANGE = (0.8, 1.2)  # ± 20 % speed variation of the teacher
 SETTLE = 0.3          # s recorded at rest after the last via-point
+MIN_JERK_PEAK = 15 / 8  # peak speed of a minimum-jerk segment / its mean speed
 
 
 @dataclass
@@ -80,17 +85,25 @@ def to_demonstration(recording: Recording):
 
 
 def min_jerk_reference(start: np.ndarray, waypoints: list[Waypoint], speed: float = 1.0,
-                       dt: float = REFERENCE_DT) -> np.ndarray:
+                       dt: float = REFERENCE_DT, limits: SpeedLimits = REFERENCE_SPEED_LIMITS) -> np.ndarray:
     """Reference (T, 8) from the robot state ``start`` (8,) through ``waypoints``: each segment is a
     minimum-jerk profile ``s(τ) = 10τ³ − 15τ⁴ + 6τ⁵`` (position and gripper linear in s, orientation by
-    slerp), lasting ``duration / speed`` s, followed by ``hold / speed`` s at rest."""
+    slerp), lasting ``duration / speed`` s, followed by ``hold / speed`` s at rest.
+
+    A segment of distance ``d`` and rotation angle ``θ`` peaks at ``15/8 · d / duration`` (and ``θ``
+    likewise); its duration is at least ``15/8 · max(d / limits.linear, θ / limits.angular) · 1.2 / speed``, so
+    that the fastest teacher (speed 1.2, :data:`SPEED_RANGE`) just reaches ``limits`` and slower ones keep
+    their ±20 % variation."""
     rows = [np.asarray(start, dtype=float)]
     current = rows[0]
     for wp in waypoints:
         target = np.concatenate([wp.pose, [wp.width]])
         if np.dot(target[3:7], current[3:7]) < 0:
             target[3:7] *= -1
-        n = max(2, int(round(wp.duration / speed / dt)))
+        angle = 2.0 * np.arccos(min(1.0, abs(float(np.dot(target[3:7], current[3:7])))))
+        distance = float(np.linalg.norm(target[:3] - current[:3]))
+        shortest = MIN_JERK_PEAK * max(distance / limits.linear, angle / limits.angular) * SPEED_RANGE[1] / speed
+        n = max(2, int(round(wp.duration / speed / dt)), int(np.ceil(shortest / dt)))
         tau = np.arange(1, n + 1) / n
         s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
         segment = current + s[:, None] * (target - current)

@@ -22,8 +22,9 @@ from skillseq.errors import SimError
 from skillseq.execution import Reference, TrackResult
 from skillseq.sim.cell import Cell
 from skillseq.sim.centring import Centring, centre_on_contact, open_in_place, release_sample
-from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, ImpedanceController, ImpedanceGains, StepHook,
-                                     track)
+from skillseq.planning.timing import SpeedLimits, segment_durations
+from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, REFERENCE_SPEED_LIMITS, ImpedanceController,
+                                     ImpedanceGains, StepHook, track)
 from skillseq.sim.demonstrator import Waypoint, min_jerk_reference
 from skillseq.sim.perception import Inspection, Perception, PerceptionNoise, fuse_poses
 from skillseq.sim.predicates import Verdict, task_succeeded
@@ -70,6 +71,13 @@ TRIAL_RELEASE = ("re_orient", "translate", "attach", "insert", "drop")
 """The main job's skills whose release opens the hand in place before the arm moves on (``release_skills``): a
 learned re_orient opened the fingers while backing out and dragged the cap off the platform's edge."""
 
+def _checked_limits(limits: SpeedLimits | None) -> SpeedLimits | None:
+    if limits is not None and not isinstance(limits, SpeedLimits):
+        raise SimError(f"speed_limits: expected a skillseq.planning.timing.SpeedLimits or None, got "
+                       f"{type(limits).__name__}")
+    return limits
+
+
 class SimEnvironment:
     """The cell behind the ``observe``/``track`` protocol.
 
@@ -96,8 +104,9 @@ class SimEnvironment:
                  noise: PerceptionNoise = PerceptionNoise(), gains: ImpedanceGains | None = None,
                  hook: StepHook | None = None,
                  objects: Sequence[CellObject] = (), fusion: Fusion = Fusion(), centring: Centring | None = None,
-                 release_skills: tuple[str, ...] = ()):
+                 release_skills: tuple[str, ...] = (), speed_limits: SpeedLimits | None = REFERENCE_SPEED_LIMITS):
         self.cell = Cell(layout, tuple(objects))
+        self.speed_limits = _checked_limits(speed_limits)
         self.controller = ImpedanceController(self.cell, gains)
         self.hook = hook
         self.fusion = fusion
@@ -115,11 +124,13 @@ class SimEnvironment:
     @classmethod
     def wrap(cls, cell: Cell, controller: ImpedanceController | None = None, seed: int = 0,
              noise: PerceptionNoise = PerceptionNoise(), hook: StepHook | None = None, fusion: Fusion = Fusion(),
-             centring: Centring | None = None, release_skills: tuple[str, ...] = ()) -> SimEnvironment:
+             centring: Centring | None = None, release_skills: tuple[str, ...] = (),
+             speed_limits: SpeedLimits | None = REFERENCE_SPEED_LIMITS) -> SimEnvironment:
         """An environment around an existing, already reset ``cell`` (e.g. one a scripted
         demonstrator has brought into a skill's precondition), without resetting it."""
         env = cls.__new__(cls)
         env.cell = cell
+        env.speed_limits = _checked_limits(speed_limits)
         env.controller = controller or ImpedanceController(cell)
         env.hook = hook
         env.fusion, env.centring, env.corrections = fusion, centring, []
@@ -215,7 +226,8 @@ class SimEnvironment:
             first is the state before moving) and ``info``: ``objects`` {name: (T, 7)} true poses of every
             object at those instants, ``errors`` (T,) TCP position errors ‖p_ref − p‖ in m, ``max_error`` (m),
             ``contacts`` {name: (T, 2)} bool finger contacts (left, right) of every object with a body,
-            ``final_robot`` (8,) the state after settling, ``dt``.
+            ``final_robot`` (8,) the state after settling, ``dt``, ``durations`` (T−1,) the seconds each segment
+            took (``dt`` unless :attr:`speed_limits` time-scaled it).
         Warns:
             SkillseqWarning: the gripper column leaves 0 … 0.08 m (the cell clamps it).
         Raises:
@@ -240,14 +252,18 @@ class SimEnvironment:
         if until is not None and (isinstance(until, bool) or not isinstance(until, (int, np.integer))
                                   or not 1 <= until <= len(states)):
             raise SimError(f"until: expected an integer in 1..{len(states)}, got {until!r}")
+        step = self.cell.model.opt.timestep       # whole physics steps, rounded up: never faster than the limits
+        durations = np.maximum(1, np.ceil(segment_durations(states, dt, self.speed_limits) / step - 1e-9)) * step
         skill = reference.skill if isinstance(reference, Reference) and until is None else None
         centre = self.centring is not None and skill in self.centring.skills
         release = release_sample(states[:, 7]) if centre or skill in self.release_skills else None
         if release is None or release < 2:
-            log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle, until=until)
+            log = track(self.cell, self.controller, states, dt, hook=self.hook, settle=settle, until=until,
+                        durations=durations)
             logs = [log]
         else:   # track to the release; centre the part there and/or open in place; track the rest
-            before = track(self.cell, self.controller, states, dt, hook=self.hook, until=release - 1)
+            before = track(self.cell, self.controller, states, dt, hook=self.hook, until=release - 1,
+                           durations=durations)
             rest = states[release - 1:].copy()
             if centre:
                 correction = centre_on_contact(self.cell, self.controller, rest[0, :7], float(rest[0, 7]),
@@ -258,7 +274,8 @@ class SimEnvironment:
                 opened = float(np.clip(rest[:, 7].max(), 0.0, GRIPPER_OPEN))
                 open_in_place(self.cell, self.controller, rest[0, :7], opened, self.hook)
                 rest[:, 7] = opened           # released: the rest of the reference keeps the hand open
-            after = track(self.cell, self.controller, rest, dt, hook=self.hook, settle=settle)
+            after = track(self.cell, self.controller, rest, dt, hook=self.hook, settle=settle,
+                          durations=durations[release - 1:])
             logs = [before, after]
         self._moving = until is not None and until < len(states)
         self._held = None if self._moving else logs[-1].reference[-1].copy()
@@ -267,7 +284,8 @@ class SimEnvironment:
         info = {"objects": {name: np.concatenate([log.objects[name] for log in logs]) for name in logs[0].objects},
                 "errors": errors, "max_error": float(errors.max()),
                 "contacts": {name: np.concatenate([log.contacts[name] for log in logs]) for name in logs[0].contacts},
-                "final_robot": logs[-1].final_robot, "dt": dt}
+                "final_robot": logs[-1].final_robot, "dt": dt,
+                "durations": durations if until is None else durations[:until]}
         return TrackResult(states=robot, info=info)
 
     def success(self, task: str) -> Verdict:

@@ -145,11 +145,11 @@ def cap_in_container(cell: Cell) -> Verdict:
 
 
 def safe_since(cell: Cell, time: float) -> Verdict:
-    """No arm link touched anything and no joint rode its limit since simulated ``time`` (s)
-    (:mod:`skillseq.sim.safety`); otherwise the first such event, with its time and duration."""
+    """No arm link touched anything, no joint rode its limit and none exceeded its speed limit since simulated
+    ``time`` (s) (:mod:`skillseq.sim.safety`); otherwise the first such event, with its time and duration."""
     events = cell.safety.since(time)
     if not events:
-        return Verdict(True, "no arm contact, no joint limit")
+        return Verdict(True, "no arm contact, no joint limit, no joint over its speed limit")
     first = events[0]
     more = f" (+{len(events) - 1} more)" if len(events) > 1 else ""
     return Verdict(False, f"{first.what} at t={first.start:.2f} s for {first.duration:.2f} s{more}")
@@ -159,7 +159,8 @@ def skill_succeeded(cell: Cell, skill: str, instance: str, start: dict[str, np.n
                     started_at: float) -> Verdict:
     """Success of ``skill``/``instance`` on the cell's state after it; ``start`` holds the object
     poses {'cap', 'peg'} (7,) at the skill's start, ``started_at`` its simulated start time (s). A skill
-    during which the arm touched anything or a joint rode its limit failed (:func:`safe_since`)."""
+    during which the arm touched anything, a joint rode its limit or exceeded its speed limit failed
+    (:func:`safe_since`)."""
     if skill not in SKILLS:
         raise SimError(f"unknown skill {skill!r}")
     safe = safe_since(cell, started_at)

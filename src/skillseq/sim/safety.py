@@ -1,16 +1,14 @@
-"""What a real Panda would stop on, watched after every physics step: arm contacts and joint limits.
+"""What a real Panda would stop on, watched after every physics step: arm contacts, joint limits and joint
+speeds.
 
 Only the hand and the fingers may touch things: a contact between an arm link (links 1–7, their
-convex-hull collision geoms) and anything outside the robot is a collision, and a joint within
-:data:`LIMIT_MARGIN` of its range is on its limit (the real robot's reflexes stop it there). A
-:class:`SafetyMonitor` records each kind of event once, with the time it began and how long it
-lasted, so that predicates can fail a skill (:func:`skillseq.sim.predicates.safe_since`) with the
-cause named.
-
-Joint speeds are measured too: the largest |q̇_j| of every arm joint and the time any joint spends above
-:data:`JOINT_SPEED_LIMITS` (a real Panda stops on a joint velocity violation). They are reported
-(:attr:`SafetyMonitor.peak_joint_speed`, :attr:`SafetyMonitor.over_speed_seconds`, the main job's
-tables) but do not fail a skill yet: the learned references' first steps exceed them (docs/experiment.md).
+convex-hull collision geoms) and anything outside the robot is a collision; a joint within
+:data:`LIMIT_MARGIN` of its range is on its limit; a joint faster than its :data:`JOINT_SPEED_LIMITS` is over
+its speed limit (the real robot's reflexes stop it on each). A :class:`SafetyMonitor` records each kind of
+event once, with the time it began and how long it lasted, so that predicates can fail a skill
+(:func:`skillseq.sim.predicates.safe_since`) with the cause named. It also keeps the largest |q̇_j| of every
+joint and the time any joint spent over its limit (:attr:`SafetyMonitor.peak_joint_speed`,
+:attr:`SafetyMonitor.over_speed_seconds`, reported in the main job's tables).
 """
 
 from __future__ import annotations
@@ -20,14 +18,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from skillseq.sim.scene import ARM_JOINTS
+from skillseq.sim.scene import ARM_JOINTS, JOINT_SPEED_LIMITS
 
 ARM_LINKS = tuple(f"link{i}" for i in range(1, 8))
 ROBOT_BODIES = ("link0", *ARM_LINKS, "hand", "left_finger", "right_finger")
+__all__ = ["ARM_LINKS", "JOINT_SPEED_LIMITS", "LIMIT_MARGIN", "ROBOT_BODIES", "SafetyEvent", "SafetyMonitor"]
 LIMIT_MARGIN = 0.005
 """rad from either end of a joint's range that counts as riding the limit."""
-JOINT_SPEED_LIMITS = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
-"""rad/s: the Panda's joint velocity limits, joints 1–7 (Franka Emika's datasheet)."""
 
 
 @dataclass
@@ -87,8 +84,11 @@ class SafetyMonitor:
             self._note(f"{ARM_JOINTS[j]} on its limit", d.time, dt)
         speed = np.abs(d.qvel[self._dof])
         np.maximum(self.peak_joint_speed, speed, out=self.peak_joint_speed)
-        if np.any(speed > JOINT_SPEED_LIMITS):
+        over = speed > JOINT_SPEED_LIMITS
+        if np.any(over):
             self.over_speed_seconds += dt
+            for j in np.flatnonzero(over):
+                self._note(f"{ARM_JOINTS[j]} over its speed limit", d.time, dt)
 
     def _note(self, what: str, time: float, dt: float) -> None:
         event = self.events.get(what)

@@ -49,6 +49,8 @@ ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("finger_left", "finger_right")
 #: A comfortable start configuration: TCP above the platform, pointing down (rad).
 HOME_QPOS = np.array([0.0, -0.25, 0.0, -2.25, 0.0, 2.0, np.pi / 4])
+JOINT_SPEED_LIMITS = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+"""rad/s: the Panda's joint velocity limits, joints 1–7 (Franka Emika's datasheet)."""
 
 PHYSICS_TIMESTEP = 0.001  # s; the controller runs every physics step (1 kHz, as on the robot)
 
