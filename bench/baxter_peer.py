@@ -6,7 +6,9 @@ from its first state to its last (its goal), over its own length (200 steps of 0
 * **ours**: ``Skill.learn`` (K = 8 and 12, seed 0) with the default position-only model and with
   ``LearningOptions(velocities=True)``; ``Skill.reproduce`` with its defaults (goal conditioning on; the
   LQT's ``first_nominal="auto"``: ``"start"`` for the position-only model, ``"best"`` with velocities);
-  the position-only model also with ``first_nominal="best"``.
+  the position-only model also with ``first_nominal="best"``, and with ``"best"`` and block-diagonal
+  covariances (``covariance_structure="blocks"``); the velocity model with its default covariances
+  (``"auto"``: blocks) and with full ones (``"full"``, its default before).
 * **peer**, written here from hmmlearn and a dense batch LQR: per frame the features
   ``[p (3), q (4), ṗ (3), q̇ (4)]`` of the demonstration seen from the frame (quaternions sign-continuous,
   velocities by central differences), all frames side by side in one hmmlearn ``GaussianHMM`` (full
@@ -22,7 +24,7 @@ position error in cm and mean rotation angle in rad over the aligned pairs), the
 position error, valve approach (closest
 distance of the reference to the valve frame's origin, mm), end error (mm), peak linear speed (m/s), RMS
 jerk (m/s³), learning and reproduction CPU time (means over folds; ratios against the peer of the same K).
-Prints a markdown table; never asserts. Run: ``.venv/bin/python bench/baxter_peer.py`` (about 1–2 min).
+Prints a markdown table and the valve approach per fold; never asserts. Run: ``.venv/bin/python bench/baxter_peer.py`` (about 1–2 min).
 """
 
 from __future__ import annotations
@@ -193,9 +195,9 @@ def batch_lqr(targets: np.ndarray, weights: np.ndarray, start: np.ndarray, dt: f
 
 
 # ---------------------------------------------------------------- ours
-def ours_learn(demos, n_components: int, velocities: bool):
+def ours_learn(demos, n_components: int, velocities: bool, structure: str = "auto"):
     return ss.Skill.learn("valve", demos, list(FRAMES), n_components, seed=0,
-                          options=LearningOptions(velocities=velocities))
+                          options=LearningOptions(velocities=velocities, covariance_structure=structure))
 
 
 def ours_reproduce(skill, demo, horizon: int, first_nominal: str = "best") -> np.ndarray:
@@ -208,10 +210,13 @@ def main() -> None:
     demos = baxter_valve()
     variants = []
     for k in COMPONENTS:
-        variants += [(f"peer hmmlearn + batch LQR (pose + velocity), K {k}", k, "peer", None),
-                     (f"ours, position only (default LQT: first nominal x_1), K {k}", k, False, "start"),
-                     (f"ours, position only, LQT first_nominal=\"best\", K {k}", k, False, "best"),
-                     (f"ours, with velocities, K {k}", k, True, "best")]
+        variants += [(f"peer hmmlearn + batch LQR (pose + velocity), K {k}", k, "peer", None, None),
+                     (f"ours, position only (default LQT: first nominal x_1), K {k}", k, False, "start", "auto"),
+                     (f"ours, position only, LQT first_nominal=\"best\", K {k}", k, False, "best", "auto"),
+                     (f"ours, position only, covariance_structure=\"blocks\", LQT \"best\", K {k}", k, False, "best",
+                      "blocks"),
+                     (f"ours, with velocities, covariance_structure=\"full\", K {k}", k, True, "best", "full"),
+                     (f"ours, with velocities (default: blocks), K {k}", k, True, "best", "auto")]
     with warnings.catch_warnings():      # compile the numba kernels outside the timings
         warnings.simplefilter("ignore")
         for velocities in (False, True):
@@ -222,11 +227,11 @@ def main() -> None:
     for held in range(len(demos)):
         train = [d for i, d in enumerate(demos) if i != held]
         test = demos[held]
-        for name, k, kind, first in variants:
+        for name, k, kind, first, structure in variants:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 start = time.process_time()
-                learned = peer_learn(train, k) if kind == "peer" else ours_learn(train, k, kind)
+                learned = peer_learn(train, k) if kind == "peer" else ours_learn(train, k, kind, structure)
                 learn_time[name] += time.process_time() - start
                 start = time.process_time()
                 states = peer_reproduce(learned, test, test.n_samples) if kind == "peer" else \
@@ -236,7 +241,7 @@ def main() -> None:
     print("| pipeline | DTW position (cm) | DTW rotation (rad) | time-aligned position (cm) | valve approach (mm) "
           "| end (mm) | peak speed (m/s) | RMS jerk (m/s³) | learning s (ratio) | reproduction s (ratio) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for name, k, kind, first in variants:
+    for name, k, kind, first, structure in variants:
         peer = f"peer hmmlearn + batch LQR (pose + velocity), K {k}"
         mean = {key: np.mean([r[key] for r in results[name]]) for key in results[name][0]}
         worst_valve = max(r["valve_mm"] for r in results[name])
@@ -246,6 +251,9 @@ def main() -> None:
               f"| {mean['end_mm']:.2f} | {mean['peak_speed']:.2f} | {mean['jerk']:.1f} "
               f"| {learn_time[name] / n:.3f} ({learn_time[name] / learn_time[peer]:.2f}) "
               f"| {reproduce_time[name] / n:.3f} ({reproduce_time[name] / reproduce_time[peer]:.2f}) |")
+    print("\nvalve approach per fold (mm)")
+    for name, *_ in variants:
+        print(f"| {name} | " + " | ".join(f"{r['valve_mm']:.1f}" for r in results[name]) + " |")
     demo_speed = np.mean([np.linalg.norm(np.diff(d.robot[:, :3], axis=0), axis=1).max() / d.dt for d in demos])
     print(f"\nthe demonstrations' own peak speed: {demo_speed:.2f} m/s (mean over the 8)")
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from skillseq.errors import InvalidInput
 from skillseq.models.initialization import FEATURE_SCALINGS
-from skillseq.models.learning import INITIALIZATIONS, LearningOptions
+from skillseq.models.learning import COVARIANCE_STRUCTURES, INITIALIZATIONS, LearningOptions
 from skillseq.planning.cascade import DIVERGENCES, TRANSITION_WEIGHTINGS, CascadeOptions
 
 
@@ -43,6 +43,9 @@ def add_learn(commands) -> None:
     learn.add_argument("--velocities", action="store_true",
                        help="learn every factor on the pose and its velocity (the tangent bundle; the reproduction "
                        "then follows the demonstrated speed); default: the paper's position-only model")
+    learn.add_argument("--covariance-structure", choices=COVARIANCE_STRUCTURES, default=defaults.covariance_structure,
+                       help="factor covariances: full, or blocks (position, orientation and gripper uncorrelated); "
+                       f"auto: blocks with --velocities, full without (default {defaults.covariance_structure})")
     learn.add_argument("-o", "--output", type=Path, required=True, help="skill file to write")
     learn.set_defaults(run=_learn)
 
@@ -83,7 +86,8 @@ def _learn(arguments: argparse.Namespace) -> int:
     regularization = LearningOptions().regularization if arguments.regularization is None else arguments.regularization
     options = LearningOptions(max_iterations=arguments.max_iterations, tol=arguments.tol, regularization=regularization,
                               min_duration_std=arguments.min_duration_std, initialization=arguments.initialization,
-                              feature_scaling=arguments.feature_scaling, velocities=arguments.velocities)
+                              feature_scaling=arguments.feature_scaling, velocities=arguments.velocities,
+                              covariance_structure=arguments.covariance_structure)
     skill = Skill.learn(arguments.name, demos, arguments.frames, arguments.components, seed=arguments.seed,
                         branches=arguments.branches, options=options)
     skill.save(arguments.output)

@@ -47,6 +47,14 @@ MAX_ITERATIONS = 100_000
 INITIALIZATIONS = ("branches", "kmeans")
 """Initializations of a multi-branch skill (see :class:`LearningOptions`)."""
 
+COVARIANCE_STRUCTURES = ("auto", "full", "blocks")
+"""Covariances of the factors (see :class:`LearningOptions`): ``"full"``, ``"blocks"`` (position,
+orientation and gripper uncorrelated) or ``"auto"``: ``"blocks"`` with velocity features, ``"full"``
+without (the paper's model, which the e-bike results were measured with)."""
+
+QUANTITIES = (np.r_[0:3], np.r_[3:6], np.r_[6:7])
+"""Tangent coordinates of the position, the orientation and the gripper in a pose's 7."""
+
 TRANSITION_FLOOR = 1e-8
 """HMM transitions below this are set to 0 after each M-step (rows renormalized)."""
 
@@ -99,6 +107,14 @@ class LearningOptions:
             bundle, docs/theory.md §6.7; the reproduction then tracks velocity targets too). False (default)
             is the paper's position-only model.
         velocity_regularization: variance floor ``(7,)`` of the velocity block, (m/s)² and (S³-rad/s)².
+        covariance_structure: ``"full"``, ``"blocks"`` or ``"auto"`` (default; :data:`COVARIANCE_STRUCTURES`).
+            ``"blocks"`` constrains every factor's covariance to be block diagonal over the quantities:
+            position, orientation and gripper are uncorrelated (with velocity features each keeps its
+            correlation with its own velocity). Why: a frame's position–orientation covariance is estimated
+            from as many configurations as there are demonstrations, and in a frame a component does not
+            depend on it mostly records how the *other* frames' positions and orientations co-varied in the
+            demonstration set; in the product (eq. (1)) such a correlation moves the position by the
+            orientation's disagreement between the frames (docs/theory.md §6.8, docs/reproduction.md).
     """
 
     max_iterations: int = 100
@@ -109,6 +125,7 @@ class LearningOptions:
     feature_scaling: str = "column"
     velocities: bool = False
     velocity_regularization: np.ndarray = field(default_factory=lambda: gaussian.VELOCITY_REGULARIZATION.copy())
+    covariance_structure: str = "auto"
 
     def __post_init__(self) -> None:
         validation.integer(self.max_iterations, "max_iterations", 1, MAX_ITERATIONS)
@@ -130,6 +147,15 @@ class LearningOptions:
             raise InvalidInput(f"velocity_regularization: expected 7 variance floors >= {floor:g}, got "
                                f"{velocity_floor.tolist()}")
         object.__setattr__(self, "velocity_regularization", velocity_floor)
+        if not isinstance(self.covariance_structure, str) or self.covariance_structure not in COVARIANCE_STRUCTURES:
+            raise InvalidInput(f"covariance_structure: expected one of {list(COVARIANCE_STRUCTURES)}, got "
+                               f"{self.covariance_structure!r}")
+
+    @property
+    def blocks(self) -> bool:
+        """Whether the factors' covariances are block diagonal over the quantities (``covariance_structure``
+        resolved: ``"auto"`` is ``"blocks"`` with velocity features)."""
+        return self.covariance_structure == "blocks" or (self.covariance_structure == "auto" and self.velocities)
 
 
 
@@ -194,7 +220,8 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
                                  options.velocity_regularization)
     offsets = np.concatenate([[0], np.cumsum(lengths)])
     fit = functools.partial(_fit_em, by_frame, lengths, offsets, regularization=regularization,
-                            max_iterations=max_iterations, tol=tol, on_iteration=on_iteration, velocities=velocities)
+                            max_iterations=max_iterations, tol=tol, on_iteration=on_iteration, velocities=velocities,
+                            blocks=options.blocks)
     if n_branches > 1 and initialization == "kmeans":
         if n_components is None:
             raise InvalidInput("n_components: initialization='kmeans' needs a given number of components")
@@ -208,7 +235,8 @@ def learn_tphsmm(local_points: Sequence[np.ndarray], frames: Sequence[str], n_co
         scores = ()
     else:
         em, scores = _select_components(fit, lengths, selection.labels, n_branches, len(frames),
-                                        parameters_per_factor=_GAUSSIAN_PARAMETERS[velocities is not None])
+                                        parameters_per_factor=_GAUSSIAN_PARAMETERS[velocities is not None,
+                                                                                   options.blocks])
     if not em.converged:
         warnings.warn(f"EM stopped after {max_iterations} iterations before converging", LearningWarning, stacklevel=2)
     sequences = hmm.viterbi_batch(em.log_emission, lengths, em.init, em.trans)
@@ -227,8 +255,11 @@ SELECTION_ITERATIONS = 10
 """EM iterations of every candidate K before BIC compares them; the chosen one then runs to convergence."""
 
 
-_GAUSSIAN_PARAMETERS = {False: 35, True: 119}
-"""Free parameters of a factor: a 7-dimensional Gaussian (7 + 28), or with velocities a 14-dimensional one (14 + 105)."""
+_GAUSSIAN_PARAMETERS = {(False, False): 35, (True, False): 119, (False, True): 20, (True, True): 59}
+"""Free parameters of a factor, by (velocities, blocks): a 7-dimensional Gaussian (7 + 28), with velocities a
+14-dimensional one (14 + 105); with block-diagonal covariances (:class:`LearningOptions`) 7 + 6 + 6 + 1, and with
+velocities 14 + 21 + 21 + 3 (position and orientation with their velocities, 6 × 6 each, the gripper with its
+rate, 2 × 2)."""
 
 
 @dataclass(frozen=True)
@@ -323,13 +354,15 @@ def _select_components(fit: Callable[..., _EM], lengths: np.ndarray, branch_of_d
 def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labels: np.ndarray | None,
             init: np.ndarray, trans: np.ndarray, groups: _Groups, *, regularization: np.ndarray, max_iterations: int, tol: float,
             on_iteration: Callable[[int, float], None] | None, iterations: int | None = None,
-            start: _EM | None = None, velocities: _Velocities | None = None) -> _EM:
+            start: _EM | None = None, velocities: _Velocities | None = None, blocks: bool = False) -> _EM:
     """TP-HMM Baum–Welch from hard ``labels (N,)`` and an initial chain (module docstring, step 2), or
-    continued from ``start``; at most ``iterations`` E-steps when given (else ``max_iterations`` in all)."""
+    continued from ``start``; at most ``iterations`` E-steps when given (else ``max_iterations`` in all);
+    ``blocks``: block-diagonal covariances (:class:`LearningOptions`)."""
     n_components = len(init)
     if start is None:
         hard = np.eye(n_components)[labels].T                           # (K, N)
-        means, covariances, velocity_means = _fit_components(by_frame, hard, None, regularization, velocities=velocities)
+        means, covariances, velocity_means = _fit_components(by_frame, hard, None, regularization, velocities=velocities,
+                                                             blocks=blocks)
         history = []
     else:
         # ``start`` ended with an M-step (it ran out of iterations): its parameters are the next E-step's
@@ -349,7 +382,7 @@ def _fit_em(by_frame: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, labe
         init, trans = _update_markov_chain(posteriors, init, trans)
         weights = np.concatenate([posteriors.gamma[m, :length] for m, length in enumerate(lengths)]).T  # (K, N)
         means, covariances, velocity_means = _fit_components(by_frame, weights, (means, covariances, velocity_means),
-                                                             regularization, velocities=velocities)
+                                                             regularization, velocities=velocities, blocks=blocks)
     else:
         log_emission = padded_emissions(by_frame, means, covariances, offsets, groups, velocities, velocity_means)
     return _EM(means, covariances, init, trans, history, converged, log_emission, groups, velocity_means)
@@ -424,13 +457,17 @@ def _update_markov_chain(posteriors: hmm.Posteriors, init: np.ndarray, trans: np
 
 def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple | None,
                     regularization: np.ndarray, karcher_iterations: int = KARCHER_STEPS_PER_M_STEP,
-                    velocities: _Velocities | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+                    velocities: _Velocities | None = None, blocks: bool = False
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Weighted Karcher means and covariances of all components in all frames.
 
     ``by_frame (P, N, 8)``, ``weights (K, N)`` → ``means (K, P, 8)``, ``covariances (K, P, 7, 7)`` and None;
     with velocities (``(P, N, 7)``) the joint covariances ``(K, P, 14, 14)`` of ``[Log_μ(x); v − v̄]`` and the
     velocity means ``(K, P, 7)`` (docs/theory.md §6.7). ``previous`` is ``(means, covariances, velocity
     means)``. A component whose total weight is below 1e-8 keeps its previous parameters (docs/theory.md §6.4).
+    With ``blocks`` the covariances are block diagonal over the quantities (:func:`quantity_blocks`): the
+    maximum-likelihood covariance under that constraint, the mean being fixed, is the weighted scatter
+    with the other entries set to zero.
     """
     n_components = weights.shape[0]
     mass = weights.sum(axis=1)
@@ -464,6 +501,8 @@ def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple |
         means, covariances = em_kernel.components(by_frame, np.ascontiguousarray(live), previous[0],
                                                   gaussian.WEIGHT_FLOOR, karcher_iterations,
                                                   np.asarray(regularization, dtype=float))
+    if blocks:
+        covariances = np.where(quantity_blocks(covariances.shape[-1]), covariances, 0.0)
     if previous is not None and np.any(dead):
         warnings.warn(f"component(s) {np.flatnonzero(dead).tolist()} received no weight; kept their parameters",
                       LearningWarning, stacklevel=3)
@@ -471,6 +510,17 @@ def _fit_components(by_frame: np.ndarray, weights: np.ndarray, previous: tuple |
         if velocity_means is not None:
             velocity_means[dead] = previous[2][dead]
     return means, covariances, velocity_means
+
+
+def quantity_blocks(size: int) -> np.ndarray:
+    """``(size, size)`` bool, True within the quantities of :data:`QUANTITIES`: for a pose (size 7) the
+    position, orientation and gripper blocks; for a pose and its velocity (size 14, ``[Log_μ(ξ); ξ̇]``)
+    each quantity together with its own velocity."""
+    mask = np.zeros((size, size), dtype=bool)
+    for quantity in QUANTITIES:
+        rows = quantity if size == 7 else np.concatenate([quantity, quantity + 7])
+        mask[np.ix_(rows, rows)] = True
+    return mask
 
 
 def _segments(sequence: np.ndarray) -> list[tuple[int, int]]:
