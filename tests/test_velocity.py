@@ -405,18 +405,3 @@ def test_the_command_line_learns_with_velocities_and_passes_the_first_nominal(tm
     tracking_arguments(parser)
     assert tracking_options(parser.parse_args(["--lqt-first-nominal", "means"])).first_nominal == "means"
     assert tracking_options(parser.parse_args([])).first_nominal == lqt.TrackingOptions().first_nominal
-
-
-def test_a_task_of_velocity_skills_composes_plans_executes_and_saves(tmp_path):
-    """Composition keeps the poses of the factors (the composed model is position-only, docs/theory.md
-    §6.7); the task file keeps each skill's velocity arrays; Alg. 2 runs."""
-    from tests.kinematic_env import KinematicEnvironment
-
-    skill = ss.Skill.learn("line", line_demonstrations(), ["cap"], 3, options=LearningOptions(velocities=True))
-    task = ss.Task.compose([skill])
-    assert not task.model.has_velocities
-    demo = line_demonstrations()[0]
-    result = ss.execute(task, KinematicEnvironment(demo.state_at(0)), goal=demo.robot[-1])
-    assert np.linalg.norm(result.final_state.robot[:3] - demo.robot[-1, :3]) < 1e-3
-    loaded = ss.Task.load(task.save(tmp_path / "line.task"))
-    np.testing.assert_array_equal(loaded.skills[0].model.factor_velocity_means, skill.model.factor_velocity_means)

@@ -26,6 +26,9 @@ component), and the rest of the task is planned again from inside the current co
 own model and tracked by an LQT that starts at the reference's current sample and velocity, warm-started with
 the old remainder, so the new reference continues the old one without a jump (docs/realtime.md).
 
+With skills learned with velocity features (docs/theory.md §6.7), every Gaussian above is the skill's tangent-bundle
+Gaussian and the LQT also tracks its velocity targets (§12.5); position-only skills are tracked as in the paper.
+
 This module only uses the library's lower layers; simulators (``skillseq.sim``) and real robots
 implement :class:`Environment`.
 
@@ -49,7 +52,8 @@ from skillseq.geometry import frames as frame_ops
 from skillseq.geometry import manifold, quaternion
 from skillseq.planning import lqt
 from skillseq.planning.lqt import TrackingOptions
-from skillseq.planning.plan import GoalConditioning, condition_end_on_goal, goal_conditioning, model_gaussians
+from skillseq.planning.plan import (GoalConditioning, TrackedGaussians, condition_on_goal_gaussians, goal_conditioning,
+                                    model_gaussians, tracked_gaussians)
 from skillseq.skill import Skill
 from skillseq.state import State
 from skillseq.task import Plan, SkillSegment, Task
@@ -177,6 +181,8 @@ class SkillExecution:
             ``reobserve=False``).
         segment: the part of s* executed (composed and original component indices, time range).
         means, covariances: ``(n, 8)``, ``(n, 7, 7)`` the Gaussians tracked, one per step.
+        velocity_means, joint_covariances: ``(n, 7)``, ``(n, 14, 14)`` the velocity targets and joint covariances
+            tracked with them, for a skill with velocity features (docs/theory.md §12.5); None otherwise.
         deviation: metres, max over the segment's steps of the distance between the component means the plan
             predicted and those recomputed from the observation (None without re-observation).
         replanned: whether the remaining skills were planned again before this one.
@@ -185,7 +191,7 @@ class SkillExecution:
         position_error, orientation_error: ``(n,)`` metres and radians between reference and reached states.
         timings: seconds spent in ``observe``, ``replan``, ``gaussians``, ``lqt`` and ``track``.
         cycles: the re-observations inside the skill (closed loop only); then ``reference`` and ``result``
-            are the samples actually followed and reached, ``means``, ``covariances`` those tracked, and
+            are the samples actually followed and reached, the Gaussians those tracked, and
             ``segment``, ``tracking`` those of the skill's first reference.
     """
 
@@ -204,6 +210,8 @@ class SkillExecution:
     orientation_error: np.ndarray
     timings: Mapping[str, float]
     cycles: tuple[ReplanCycle, ...] = ()
+    velocity_means: np.ndarray | None = None
+    joint_covariances: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -298,30 +306,29 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         target = goal
         tic = time.perf_counter()
         if reobserve:
-            means, covariances = _own_gaussians(skill, state, segment)
-            deviation = _deviation(means, current, segment)
+            tracked = _own_gaussians(skill, state, segment)
+            deviation = _deviation(tracked.means, current, segment)
             if replan_threshold is not None and position > 0 and deviation > replan_threshold:
                 remaining = sum(s.n_steps for s in current.segments[position - offset:])
                 current = task.suffix(position).plan(state, goal, remaining, restrict_final, condition_on_goal=False)
                 offset, replanned = position, True
                 replans.append(current)
                 segment = _segment(current, offset, position)
-                means, covariances = _own_gaussians(skill, state, segment)
+                tracked = _own_gaussians(skill, state, segment)
             if conditioned:
-                target = carried_goal(goal, plan.means[-1], means[-1])
-                means, covariances = condition_end_on_goal(means, covariances, segment.original, target, conditioning)
+                target = carried_goal(goal, plan.means[-1], tracked.means[-1])
+                tracked = condition_on_goal_gaussians(tracked, segment.original, target, conditioning)
             start = state.robot
         else:
-            means = current.means[segment.start:segment.stop]
-            covariances = current.covariances[segment.start:segment.stop]
+            tracked = current.gaussians.rows(slice(segment.start, segment.stop))
             if conditioned:
-                means, covariances = condition_end_on_goal(means, covariances, current.path[segment.start:segment.stop],
-                                                           goal, conditioning)
+                tracked = condition_on_goal_gaussians(tracked, current.path[segment.start:segment.stop], goal,
+                                                      conditioning)
             start = believed
         step_timings["gaussians"] = time.perf_counter() - tic
 
         tic = time.perf_counter()
-        solution = lqt.track(means, covariances, start, dt=skill.dt, options=tracking)
+        solution = lqt.track(start=start, dt=skill.dt, options=tracking, **tracked.tracking_targets)
         step_timings["lqt"] = time.perf_counter() - tic
         reference = Reference(states=solution.states, velocities=solution.velocities, dt=skill.dt, skill=skill.name,
                               position=position)
@@ -333,26 +340,27 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         if replan is None:
             result = env.track(reference)
             reached = _reached(env, result, reference.states.shape[0], skill.name)
-            followed, tracked_means, tracked_covariances = reference, means, covariances
+            followed = reference
         else:
             # the last skill's goal moves with its final component when an object moves
             final = int(segment.original[-1]) if target is not None and last else None
             loop = _ClosedLoop(task, env, position, skill, state, target, restrict_final, tracking, replan, suffixes,
                                conditioning, final)
-            followed, result, tracked_means, tracked_covariances, cycles, replanned_plan = loop.run(
-                reference, segment, means, covariances, _later_steps(current, offset, position))
+            followed, result, tracked, cycles, replanned_plan = loop.run(
+                reference, segment, tracked, _later_steps(current, offset, position))
             reached = result.states
             if replanned_plan is not None:
                 current, offset = replanned_plan, position
         step_timings["track"] = time.perf_counter() - tic
         believed = followed.states[-1]
         steps.append(SkillExecution(
-            position=position, skill=skill.name, state=state, segment=segment, means=tracked_means,
-            covariances=tracked_covariances, deviation=deviation, replanned=replanned, reference=followed,
+            position=position, skill=skill.name, state=state, segment=segment, means=tracked.means,
+            covariances=tracked.covariances, deviation=deviation, replanned=replanned, reference=followed,
             tracking=solution, result=result,
             position_error=np.linalg.norm(reached[:, :3] - followed.states[:, :3], axis=1),
             orientation_error=manifold.orientation_angle(reached[:, :7], followed.states[:, :7]),
-            timings=step_timings, cycles=cycles))
+            timings=step_timings, cycles=cycles, velocity_means=tracked.velocity_means,
+            joint_covariances=tracked.joint_covariances))
     final_state = env.observe()
     timings["total"] = time.perf_counter() - clock
     return ExecutionResult(plan=plan, steps=tuple(steps), replans=tuple(replans), final_state=final_state,
@@ -387,14 +395,15 @@ def carried_goal(goal: np.ndarray, predicted: np.ndarray, observed: np.ndarray) 
 def replan_cycle(suffix: Task, frames: State, robot: np.ndarray, goal: np.ndarray | None, horizon: int,
                  current: tuple[int, int], reference: Reference, sample: int, restrict_final: bool = True,
                  tracking: TrackingOptions = TrackingOptions(), condition_on_goal: bool | GoalConditioning = True
-                 ) -> tuple[Plan, np.ndarray, np.ndarray, lqt.LQTResult]:
+                 ) -> tuple[Plan, TrackedGaussians, lqt.LQTResult]:
     """One replanning cycle inside the first skill of ``suffix`` (what closed-loop execution does at every
     re-observation; ``bench/realtime.py`` times it).
 
     1. s* of the remaining ``horizon`` steps from inside component ``current`` (:meth:`Task.replan`), with the
        frames of ``frames`` and the observed robot state ``robot`` as ξ_1.
     2. The skill's own Gaussians of the rest of its segment at those frames (Alg. 2 line 5; cached, only
-       components with a factor in a frame that moved are recomputed).
+       components with a factor in a frame that moved are recomputed; for a velocity skill its bundle
+       Gaussians, :func:`skillseq.planning.plan.tracked_gaussians`).
     3. The LQT from ``reference``'s sample ``sample`` with its velocity, warm-started with the old
        reference's remainder (resampled to the new length): the new reference continues the old one without a
        jump in position or velocity. (Starting from the measured robot state instead would drop the
@@ -403,21 +412,20 @@ def replan_cycle(suffix: Task, frames: State, robot: np.ndarray, goal: np.ndarra
     With a goal and ``condition_on_goal``, the last skill's Gaussians end at the goal (as in :func:`execute`).
 
     Returns:
-        the plan, the means ``(n, 8)`` and covariances ``(n, 7, 7)`` tracked, and the LQT solution.
+        the plan, the Gaussians tracked (``n`` steps) and the LQT solution.
     """
     conditioning = goal_conditioning(condition_on_goal)
     plan = suffix.replan(frames, robot, goal, horizon, current, restrict_final, conditioning)
     rest = plan.segments[0]
     skill = suffix.skills[0]
-    all_means, all_covariances = model_gaussians(skill.model, frames.frame_poses(skill.frames))
-    means, covariances = all_means[rest.original], all_covariances[rest.original]
+    tracked = tracked_gaussians(skill.model, frames.frame_poses(skill.frames), rest.original)
     if goal is not None and conditioning.enabled and len(suffix.skills) == 1:
-        means, covariances = condition_end_on_goal(means, covariances, rest.original, goal, conditioning)
+        tracked = condition_on_goal_gaussians(tracked, rest.original, goal, conditioning)
     warm = reference.states[sample:]
     warm = warm[np.minimum(np.arange(rest.n_steps), len(warm) - 1)]
-    solution = lqt.track(means, covariances, reference.states[sample], reference.velocities[sample], dt=reference.dt,
-                         options=tracking, warm_start=warm)
-    return plan, means, covariances, solution
+    solution = lqt.track(start=reference.states[sample], start_velocity=reference.velocities[sample], dt=reference.dt,
+                         options=tracking, warm_start=warm, **tracked.tracking_targets)
+    return plan, tracked, solution
 
 
 class _ClosedLoop:
@@ -442,14 +450,15 @@ class _ClosedLoop:
         self.last = state                           # the previous observation
         self.sums: dict[str, tuple[np.ndarray, int]] = {}   # positions observed since a frame last moved
 
-    def run(self, reference: Reference, segment: SkillSegment, means: np.ndarray, covariances: np.ndarray,
-            later: int) -> tuple[Reference, TrackResult, np.ndarray, np.ndarray, tuple[ReplanCycle, ...], Plan | None]:
+    def run(self, reference: Reference, segment: SkillSegment, tracked: TrackedGaussians,
+            later: int) -> tuple[Reference, TrackResult, TrackedGaussians, tuple[ReplanCycle, ...], Plan | None]:
         """Track ``reference`` chunk by chunk, replanning at every re-observation; returns the followed
         reference, the reached states, the Gaussians tracked, the cycles and the last plan made (or None)."""
         period = self.options.period(reference.dt)
         planned = segment.original                  # components of the samples still to come
         history: list[int] = []                     # components of the samples followed
-        parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        followed_gaussians: list[TrackedGaussians] = []
         infos, cycles, plan = [], [], None
         while True:
             n_samples = reference.states.shape[0]
@@ -457,8 +466,8 @@ class _ClosedLoop:
             result = self.env.track(reference) if until is None else self.env.track(reference, until=until)
             count = n_samples if until is None else until
             reached = _reached(self.env, result, count, self.skill.name)
-            parts.append((reference.states[:count], reference.velocities[:count], reached, means[:count],
-                          covariances[:count]))
+            parts.append((reference.states[:count], reference.velocities[:count], reached))
+            followed_gaussians.append(tracked.rows(slice(None, count)))
             infos.append(result.info)
             history.extend(int(k) for k in planned[:count])
             if until is None:
@@ -475,7 +484,7 @@ class _ClosedLoop:
             while elapsed < len(history) and history[-1 - elapsed] == component:
                 elapsed += 1
             horizon = (n_samples - count) + later
-            plan, means, covariances, solution = replan_cycle(
+            plan, tracked, solution = replan_cycle(
                 self.suffix, frames, observed.robot, self.goal, horizon, (component, elapsed), reference, count,
                 self.restrict_final, self.tracking, self.conditioning)
             rest = plan.segments[0]
@@ -485,12 +494,13 @@ class _ClosedLoop:
                                       horizon=horizon,
                                       jump=float(np.linalg.norm(new.states[0, :3] - reference.states[count, :3]))))
             reference, planned, later = new, rest.original, horizon - rest.n_steps
-        states, velocities, reached, means, covariances = (np.concatenate(column) for column in zip(*parts))
+        states, velocities, reached = (np.concatenate(column) for column in zip(*parts))
         followed = Reference(states=states, velocities=velocities, dt=reference.dt, skill=reference.skill,
                              position=reference.position)
         info = dict(infos[-1])
         info["chunks"] = infos
-        return followed, TrackResult(states=reached, info=info), means, covariances, tuple(cycles), plan
+        return (followed, TrackResult(states=reached, info=info), TrackedGaussians.concatenate(followed_gaussians),
+                tuple(cycles), plan)
 
     def _carry_goal(self, before: State, after: State, moved: bool) -> None:
         """In the task's last skill, move the goal with its final component (:func:`carried_goal`, as between
@@ -559,10 +569,9 @@ class _ClosedLoop:
         return tuple(moved)
 
 
-def _own_gaussians(skill: Skill, state: State, segment: SkillSegment) -> tuple[np.ndarray, np.ndarray]:
+def _own_gaussians(skill: Skill, state: State, segment: SkillSegment) -> TrackedGaussians:
     """Alg. 2 line 5: the segment's components, in the skill's own model, at the frames observed in ``state``."""
-    means, covariances = skill.global_gaussians(state)
-    return means[segment.original], covariances[segment.original]
+    return tracked_gaussians(skill.model, state.frame_poses(skill.frames), segment.original)
 
 
 def _deviation(means: np.ndarray, plan: Plan, segment: SkillSegment) -> float:

@@ -35,7 +35,7 @@ FORMATS = (".csv", ".npz")
 
 def plan_reference(task: Task, plan: Plan, tracking: TrackingOptions = TrackingOptions()) -> Reference:
     """The LQT reference ``(T, 8)`` through ``plan``'s Gaussians from the robot state it was planned from."""
-    solution = lqt.track(plan.means, plan.covariances, plan.state.robot, dt=task.dt, options=tracking)
+    solution = lqt.track(start=plan.state.robot, dt=task.dt, options=tracking, **plan.tracking_targets)
     return Reference(states=solution.states, velocities=solution.velocities, dt=task.dt, skill="·".join(task.names),
                      position=0)
 

@@ -30,14 +30,16 @@ from skillseq.models.conditions import ConditionModels
 from skillseq.models.tphsmm import TPHSMM
 from skillseq.planning.cascade import CascadeOptions, Junction, as_first_skill, cascade, check_provenance
 from skillseq.planning.diagnosis import infeasibility_message
-from skillseq.planning.plan import GoalConditioning, plan_components
+from skillseq.planning.plan import GoalConditioning, TrackedGaussians, plan_components
 from skillseq.planning.viterbi import Segment
 from skillseq.skill import Skill
 from skillseq.state import State, as_state
 
 FILE_KIND = "task"
-FILE_VERSION = 2
-"""Version 2: its skills are skill records of version 2 (docs/file-formats.md); version 1 files are read as they are."""
+FILE_VERSION = 3
+"""Version 3: the composed model of velocity skills holds their velocity arrays; version 2: its skills are skill
+records of version 2 (docs/file-formats.md). Older files are read as they are (a version-2 task of velocity
+skills has a position-only composed model)."""
 JUNCTION_ARRAYS = ("final", "initial", "costs", "log_weights")
 """The arrays of a :class:`Junction` in a task file (``junctions/<n>/<name>``)."""
 
@@ -80,6 +82,8 @@ class Plan:
         means, covariances: ``(T, 8)``, ``(T, 7, 7)`` the composed model's global Gaussians along s* at the
             planning state — the plan's prediction of every skill before any re-observation.
         state: the system state planned from; goal: the desired final robot state ``(8,)`` or None.
+        velocity_means, joint_covariances: for a task of velocity skills, ``(T, 7)`` velocity targets and
+            ``(T, 14, 14)`` joint covariances of the bundle Gaussians along s* (docs/theory.md §6.7); None otherwise.
     """
 
     path: np.ndarray
@@ -90,6 +94,19 @@ class Plan:
     covariances: np.ndarray
     state: State
     goal: np.ndarray | None
+    velocity_means: np.ndarray | None = None
+    joint_covariances: np.ndarray | None = None
+
+    @property
+    def gaussians(self) -> TrackedGaussians:
+        """The planned Gaussians of every step."""
+        return TrackedGaussians(self.means, self.covariances, self.velocity_means, self.joint_covariances)
+
+    @property
+    def tracking_targets(self) -> dict:
+        """The keyword arguments of :func:`skillseq.planning.lqt.track` after the start
+        (:attr:`skillseq.planning.plan.TrackedGaussians.tracking_targets`)."""
+        return self.gaussians.tracking_targets
 
     @property
     def horizon(self) -> int:
@@ -227,7 +244,8 @@ class Task(archive.Archived):
         return Plan(path=result.path, segments=self._split(result.path), component_segments=result.segments,
                     log_likelihood=result.log_likelihood, means=result.means, covariances=result.covariances,
                     state=frames if current is None else frames.with_robot(robot),
-                    goal=None if goal is None else np.array(goal, dtype=float))
+                    goal=None if goal is None else np.array(goal, dtype=float),
+                    velocity_means=result.velocity_means, joint_covariances=result.joint_covariances)
 
     def _split(self, path: np.ndarray) -> tuple[SkillSegment, ...]:
         """Cut s* where the provenance position changes; skills must own contiguous pieces, in task order
@@ -286,6 +304,14 @@ class Task(archive.Archived):
                 raise InvalidModelFile(f"{where}: task file lacks the condition models of "
                                        f"{'the composed model' if composed.conditions is None else f'skill {missing[0]}'}")
             check_provenance(composed.model, [(skill.name, skill.model.n_components) for skill in skills], where)
+            for n in range(len(skills)):
+                _check_velocities(skills, n, where)
+            version = header.get("version", FILE_VERSION)
+            velocities = skills[0].model.has_velocities
+            if composed.model.has_velocities != velocities and (composed.model.has_velocities or version >= 3):
+                raise InvalidInput(f"{where}: the composed model {'has' if composed.model.has_velocities else 'lacks'} "
+                                   f"velocity features but its skills {'do' if velocities else 'do not'} "
+                                   f"(model.velocities)")
         except InvalidInput as exc:
             raise InvalidModelFile(str(exc)) from None
         return cls(skills=skills, model=composed.model, conditions=composed.conditions, junctions=junctions,
@@ -305,6 +331,17 @@ def _check_skills(skills: tuple[Skill, ...]) -> None:
         if abs(skill.dt - skills[0].dt) > 1e-12:
             raise InvalidInput(f"Task.compose: skill {n} ('{skill.name}') has dt = {skill.dt}, skill 0 "
                                f"('{skills[0].name}') dt = {skills[0].dt}; horizons would mix time scales")
+        _check_velocities(skills, n, "Task.compose")
+
+
+def _check_velocities(skills: tuple[Skill, ...], n: int, where: str) -> None:
+    """A task's skills all have velocity features or none has (docs/theory.md §6.7: a position-only skill has
+    no velocity information to give a composed velocity model)."""
+    if skills[n].model.has_velocities != skills[0].model.has_velocities:
+        with_velocities = [m for m, skill in enumerate(skills) if skill.model.has_velocities]
+        raise InvalidInput(f"{where}: skills {with_velocities} of {[skill.name for skill in skills]} were learned "
+                           f"with velocity features and the others without; a task needs one kind (learn them "
+                           f"all with the same LearningOptions.velocities)")
 
 
 def _junction_from_arrays(arrays: Mapping[str, np.ndarray], n: int, skills: tuple[Skill, ...], model: TPHSMM,

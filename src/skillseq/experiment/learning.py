@@ -136,7 +136,7 @@ def reproduction_timings(record: SkillRecord) -> dict:
         plan = record.skill.plan(state, goal=means[final])
         planning = time.perf_counter() - start
         start = time.perf_counter()
-        tracked = lqt.track(plan.means, plan.covariances, state.robot, dt=record.skill.dt)
+        tracked = lqt.track(start=state.robot, dt=record.skill.dt, **plan.tracking_targets)
         control = time.perf_counter() - start
         rows.append((len(tracked.states), planning, control,
                      record.label_of_final(int(plan.path[-1])) == label))

@@ -16,6 +16,10 @@ the result has ``K̂ = K₁ + n_F·K₂`` components, indexed ``[Θ₁ | copy 0 
   for entities Θ₁ never moved; otherwise ``(p̂, f_Y(μ), A_Y Σ A_Yᵀ)`` where Θ₁'s effect model predicts
   entity p's pose after f_c as ``Y`` relative to the anchor frame p̂ (the most certain prediction,
   :func:`resolve_frame`). Θ₂'s effect models are re-expressed the same way (§11 step 5);
+* **velocity features** (docs/theory.md §6.7): when both models have them, copy c's factors keep their
+  velocity blocks, moved by the same frame change, ``(A_Y v̄, A_Y C A_Yᵀ, A_Y Σ_v A_Yᵀ)``: the composed
+  model of velocity skills is a velocity model. Θ₁ and Θ₂ must agree (a position-only skill has no
+  velocity information to give; :class:`InvalidInput` otherwise);
 * **provenance**: copy c of component k is ``(position, name, k, parent path of f_c + (f_c,))``.
 
 A long sequence is cascaded left to right (:class:`skillseq.task.Task` does this). Everything is
@@ -35,7 +39,7 @@ from skillseq import validation
 from skillseq.errors import InvalidInput, UnknownFrame
 from skillseq.geometry.frames import IDENTITY_POSE
 from skillseq.models.conditions import ConditionModels, FrameGaussians, Gaussian
-from skillseq.models.tphsmm import TPHSMM, Provenance
+from skillseq.models.tphsmm import TPHSMM, VELOCITY_ARRAYS, Provenance
 from skillseq.state import GLOBAL_FRAME, ROBOT_FRAME
 from skillseq.stats import gaussian, kl
 
@@ -43,6 +47,7 @@ Divergence = Literal["variational", "matched"]
 DIVERGENCES = ("variational", "matched")
 TRANSITION_WEIGHTINGS = ("paper", "feasibility", "relative")
 _PADDING_MEAN = np.r_[IDENTITY_POSE, 0.0]
+_VELOCITY_PADDING = (np.zeros(7), np.zeros((7, 7)), np.eye(7))   # v̄, C, Σ_v of an unused factor slot
 
 
 @dataclass(frozen=True)
@@ -215,7 +220,8 @@ def as_first_skill(model: TPHSMM, name: str) -> TPHSMM:
     return TPHSMM(frames=model.frames, factor_frames=model.factor_frames, factor_means=model.factor_means,
                   factor_covariances=model.factor_covariances, init=model.init, trans=model.trans, exit=model.exit,
                   duration_mean=model.duration_mean, duration_std=model.duration_std,
-                  mean_length=model.mean_length, provenance=provenance)
+                  mean_length=model.mean_length, provenance=provenance,
+                  **{name: getattr(model, name) for name in VELOCITY_ARRAYS})
 
 
 def check_provenance(model: TPHSMM, skills: Sequence[tuple[str, int]], where: str) -> None:
@@ -246,8 +252,13 @@ def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, se
     Raises:
         UnknownFrame: a frame of Θ₂ cannot be re-expressed (no prediction of the robot, a bad anchor) or
             the conditions share no global frame.
-        InvalidInput: the condition models do not match their models.
+        InvalidInput: the condition models do not match their models, or one model has velocity features
+            and the other does not.
     """
+    if first.has_velocities != second.has_velocities:
+        raise InvalidInput(f"cascade: skill '{name}' is {_kind(second)} but the sequence before it is "
+                           f"{_kind(first)}; learn every skill of a task with the same "
+                           f"LearningOptions.velocities")
     # Θ₁'s entries come from a checked skill or an earlier cascade; only their indexing is checked here
     first_conditions.check(first.initial_components, first.final_components, "cascade: Θ₁'s condition models",
                            entries=False)
@@ -294,6 +305,14 @@ def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, se
                                    _pad(copy_means.reshape(n_copies * k2, -1, 8), n_factors, _PADDING_MEAN)])
     factor_covariances = np.concatenate([_pad(first.factor_covariances, n_factors, np.eye(7)),
                                          _pad(copy_covariances.reshape(n_copies * k2, -1, 7, 7), n_factors, np.eye(7))])
+    velocity_arrays = {}
+    if second.has_velocities:         # the same frame change moves the velocity blocks (docs/theory.md §6.7)
+        moved = gaussian.transform_velocities(second.factor_velocity_means[None], second.factor_velocity_cross[None],
+                                              second.factor_velocity_covariances[None], copy_poses)
+        for array, copies, padding in zip(VELOCITY_ARRAYS, moved, _VELOCITY_PADDING):
+            velocity_arrays[array] = np.concatenate([
+                _pad(getattr(first, array), n_factors, padding),
+                _pad(copies.reshape((n_copies * k2, -1) + copies.shape[3:]), n_factors, padding)])
     factor_frames, frames = _compact_frames(factor_frames, frames)
 
     size = k1 + n_copies * k2
@@ -315,6 +334,7 @@ def cascade(first: TPHSMM, first_conditions: ConditionModels, second: TPHSMM, se
         mean_length=first.mean_length + second.mean_length,
         provenance=first.provenance + tuple(Provenance(position, name, k, parents[c])
                                             for c in range(n_copies) for k in range(k2)),
+        **velocity_arrays,
     )
     effect = {}
     for k in second.final_components:
@@ -364,6 +384,10 @@ def _composed_effects(second: Mapping[str, FrameGaussians], first: list[Mapping[
             effect.setdefault(entity, dict(by_frame))
         result.append(effect)
     return result
+
+
+def _kind(model: TPHSMM) -> str:
+    return "learned with velocity features" if model.has_velocities else "position-only"
 
 
 def _pad(array: np.ndarray, n_factors: int, fill: np.ndarray | int) -> np.ndarray:

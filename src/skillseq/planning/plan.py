@@ -48,6 +48,74 @@ one core (docs/file-formats.md, "Limits"). The paper's largest task (K = 492, T 
 
 
 @dataclass(frozen=True, eq=False)
+class TrackedGaussians:
+    """The Gaussians an LQT tracks over n consecutive steps (docs/theory.md §12; §12.5 with velocities).
+
+    Attributes:
+        means, covariances: ``(n, 8)``, ``(n, 7, 7)`` the pose Gaussians (for a velocity model, the bundle
+            product's mode and the pose block of its covariance).
+        velocity_means, joint_covariances: for a model with velocity features (docs/theory.md §6.7), ``(n, 7)``
+            velocity targets and ``(n, 14, 14)`` joint covariances; None otherwise.
+    """
+
+    means: np.ndarray
+    covariances: np.ndarray
+    velocity_means: np.ndarray | None = None
+    joint_covariances: np.ndarray | None = None
+
+    @property
+    def tracking_targets(self) -> dict:
+        """The keyword arguments of :func:`skillseq.planning.lqt.track` after the start: the means, the
+        covariances and, with velocity features, the velocity targets with the joint covariances."""
+        if self.velocity_means is None:
+            return {"means": self.means, "covariances": self.covariances}
+        return {"means": self.means, "covariances": self.joint_covariances, "velocity_means": self.velocity_means}
+
+    def rows(self, index: slice | np.ndarray) -> TrackedGaussians:
+        """The Gaussians of the steps ``index``."""
+        return TrackedGaussians(*(None if a is None else a[index] for a in self._arrays))
+
+    @classmethod
+    def concatenate(cls, parts: list[TrackedGaussians]) -> TrackedGaussians:
+        """The steps of ``parts`` one after the other (all of one kind)."""
+        return cls(*(None if column[0] is None else np.concatenate(column)
+                     for column in zip(*(part._arrays for part in parts))))
+
+    @property
+    def _arrays(self) -> tuple[np.ndarray | None, ...]:
+        return self.means, self.covariances, self.velocity_means, self.joint_covariances
+
+
+def tracked_gaussians(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], components: np.ndarray) -> TrackedGaussians:
+    """The global Gaussians of ``components (n,)`` at ``frame_poses``, one per step: eq. (1)
+    (:func:`model_gaussians`, cached) or, for a velocity model, the tangent-bundle product
+    (:meth:`TPHSMM.global_bundle_gaussians_of`, docs/theory.md §6.7) of each distinct component once."""
+    components = np.asarray(components, dtype=np.int64)
+    if not model.has_velocities:
+        means, covariances = model_gaussians(model, frame_poses, np.unique(components))
+        return TrackedGaussians(means[components], covariances[components])
+    used, inverse = np.unique(components, return_inverse=True)
+    means, velocity_means, joint = model.global_bundle_gaussians_of(model.frame_pose_array(frame_poses), used)
+    return TrackedGaussians(means[inverse], joint[inverse][:, :7, :7], velocity_means[inverse], joint[inverse])
+
+
+def condition_on_goal_gaussians(gaussians: TrackedGaussians, components: np.ndarray, goal: np.ndarray,
+                                conditioning: GoalConditioning) -> TrackedGaussians:
+    """``gaussians`` of consecutive steps with their components ``(n,)``, the last run of one component
+    conditioned on ``goal (8,)`` (:class:`GoalConditioning`; on the bundle for velocity targets,
+    :func:`condition_bundle_end_on_goal`); copies. What Skill, Task and Alg. 2 all condition with."""
+    means, covariances = condition_end_on_goal(gaussians.means, gaussians.covariances, components, goal, conditioning)
+    if gaussians.velocity_means is None:
+        return TrackedGaussians(means, covariances)
+    means, velocity_means, joint = condition_bundle_end_on_goal(gaussians.means, gaussians.velocity_means,
+                                                                gaussians.joint_covariances, components, goal,
+                                                                conditioning, means[-1])
+    covariances = np.array(covariances)
+    covariances[-1] = joint[-1, :7, :7]
+    return TrackedGaussians(means, covariances, velocity_means, joint)
+
+
+@dataclass(frozen=True, eq=False)
 class ComponentPlan:
     """The most likely component sequence s* of a TP-HSMM and the Gaussians it selects.
 
@@ -70,12 +138,15 @@ class ComponentPlan:
     joint_covariances: np.ndarray | None = None
 
     @property
+    def gaussians(self) -> TrackedGaussians:
+        """The planned Gaussians of every step."""
+        return TrackedGaussians(self.means, self.covariances, self.velocity_means, self.joint_covariances)
+
+    @property
     def tracking_targets(self) -> dict:
-        """The keyword arguments of :func:`skillseq.planning.lqt.track` after the start: the means, the
-        covariances and, for a velocity model, the velocity targets with the joint covariances."""
-        if self.velocity_means is None:
-            return {"means": self.means, "covariances": self.covariances}
-        return {"means": self.means, "covariances": self.joint_covariances, "velocity_means": self.velocity_means}
+        """The keyword arguments of :func:`skillseq.planning.lqt.track` after the start
+        (:attr:`TrackedGaussians.tracking_targets`)."""
+        return self.gaussians.tracking_targets
 
     @property
     def horizon(self) -> int:
@@ -126,16 +197,10 @@ def goal_conditioning(value: bool | GoalConditioning) -> GoalConditioning:
 
 def conditioned_on_goal(plan: ComponentPlan, goal: np.ndarray, conditioning: GoalConditioning) -> ComponentPlan:
     """``plan`` with its last segment conditioned on ``goal (8,)`` (see :class:`GoalConditioning`)."""
-    means, covariances = condition_end_on_goal(plan.means, plan.covariances, plan.path, goal, conditioning)
-    velocity_means = joint = None
-    if plan.velocity_means is not None:
-        means, velocity_means, joint = condition_bundle_end_on_goal(plan.means, plan.velocity_means,
-                                                                    plan.joint_covariances, plan.path, goal,
-                                                                    conditioning, means[-1])
-        covariances = np.array(covariances)
-        covariances[-1] = joint[-1, :7, :7]
-    return ComponentPlan(path=plan.path, segments=plan.segments, log_likelihood=plan.log_likelihood, means=means,
-                         covariances=covariances, velocity_means=velocity_means, joint_covariances=joint)
+    conditioned = condition_on_goal_gaussians(plan.gaussians, plan.path, goal, conditioning)
+    return ComponentPlan(path=plan.path, segments=plan.segments, log_likelihood=plan.log_likelihood,
+                         means=conditioned.means, covariances=conditioned.covariances,
+                         velocity_means=conditioned.velocity_means, joint_covariances=conditioned.joint_covariances)
 
 
 def condition_bundle_end_on_goal(means: np.ndarray, velocity_means: np.ndarray, joint: np.ndarray,
@@ -334,23 +399,13 @@ def plan_components(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], start:
         path.flags.writeable = False
         segments = [Segment(current[0] if s.component == model.n_components else s.component, s.start, s.stop)
                     for s in segments]
-    means, covariances = model_gaussians(model, frame_poses, np.unique(path))
-    plan = ComponentPlan(path=path, segments=segments, log_likelihood=result.log_likelihood, means=means[path],
-                         covariances=covariances[path])
-    if model.has_velocities:
-        plan = _with_velocities(model, frame_poses, plan)
+    planned = tracked_gaussians(model, frame_poses, path)
+    plan = ComponentPlan(path=path, segments=segments, log_likelihood=result.log_likelihood, means=planned.means,
+                         covariances=planned.covariances, velocity_means=planned.velocity_means,
+                         joint_covariances=planned.joint_covariances)
     if goal is not None and conditioning.enabled:
         plan = conditioned_on_goal(plan, goal, conditioning)
     return plan
-
-
-def _with_velocities(model: TPHSMM, frame_poses: Mapping[str, np.ndarray], plan: ComponentPlan) -> ComponentPlan:
-    """``plan`` with the tangent-bundle Gaussians of its components (:meth:`TPHSMM.global_bundle_gaussians_of`)."""
-    used, inverse = np.unique(plan.path, return_inverse=True)
-    means, velocity_means, joint = model.global_bundle_gaussians_of(model.frame_pose_array(frame_poses), used)
-    return ComponentPlan(path=plan.path, segments=plan.segments, log_likelihood=plan.log_likelihood,
-                         means=means[inverse], covariances=joint[inverse][:, :7, :7],
-                         velocity_means=velocity_means[inverse], joint_covariances=joint[inverse])
 
 
 def _check_work(horizon: int, n_components: int, longest: int) -> None:

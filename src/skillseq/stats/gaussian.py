@@ -215,6 +215,21 @@ def transform(mean: np.ndarray, covariance: np.ndarray, frame: np.ndarray) -> tu
     return frames.to_world(frame, mean), jacobian @ covariance @ np.swapaxes(jacobian, -1, -2)
 
 
+def transform_velocities(velocity_mean: np.ndarray, cross: np.ndarray, velocity_covariance: np.ndarray,
+                         frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The velocity block of a tangent-bundle Gaussian pushed forward by a frame (docs/theory.md §6.7):
+    ``(A_X v̄, A_X C A_Xᵀ, A_X Σ_v A_Xᵀ)``; with :func:`transform` of the pose part this is the joint
+    push-forward ``Ã Σ̃ Ãᵀ``, ``Ã = blockdiag(A_X, A_X)``.
+
+    ``velocity_mean (..., d)``, ``cross (..., d, d)`` (``C = Cov(ξ̇, Log_μ ξ)``), ``velocity_covariance (..., d, d)``,
+    ``frame (..., 7)`` (broadcast).
+    """
+    jacobian = frames.tangent_jacobian(frame, np.shape(velocity_mean)[-1] + 1)
+    transposed = np.swapaxes(jacobian, -1, -2)
+    return ((jacobian @ np.asarray(velocity_mean)[..., None])[..., 0], jacobian @ cross @ transposed,
+            jacobian @ velocity_covariance @ transposed)
+
+
 def to_local(mean: np.ndarray, covariance: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Express a world Gaussian in a frame: ``(f_X⁻¹(μ), A_Xᵀ Σ A_X)``; shapes as :func:`transform`."""
     return transform(mean, covariance, frames.inverse(frame))
