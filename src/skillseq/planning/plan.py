@@ -23,8 +23,13 @@ for ξ_T), after it those on s*.
 Replanning from inside a segment (``current=(k, e)``: the robot has spent e steps in component k) starts
 s* in k with the remaining duration ``p_k(e + d) / P(d_k > e)`` (docs/realtime.md).
 
-Why one file of just over 400 lines: it is the one planning path (frames, emissions, Viterbi, goal
-conditioning) that Skill, Task and execute share; its caches and its options read best beside the steps they serve.
+The Gaussians a plan hands to the LQT, and Alg. 2 re-evaluates per skill, are :class:`TrackedGaussians`
+(:func:`tracked_gaussians`: eq. (1), or the tangent-bundle product for a model with velocity features,
+docs/theory.md §6.7), conditioned on a goal by :func:`condition_on_goal_gaussians`.
+
+Why one file of about 470 lines: it is the one planning path (frames, emissions, Viterbi, the Gaussians
+tracked, goal conditioning) that Skill, Task and execute share; its caches and its options read best beside
+the steps they serve.
 """
 
 from __future__ import annotations
