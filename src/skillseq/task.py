@@ -30,7 +30,7 @@ from skillseq.models.conditions import ConditionModels
 from skillseq.models.tphsmm import TPHSMM
 from skillseq.planning.cascade import CascadeOptions, Junction, as_first_skill, cascade, check_provenance
 from skillseq.planning.diagnosis import infeasibility_message
-from skillseq.planning.plan import GoalConditioning, TrackedGaussians, plan_components
+from skillseq.planning.plan import GoalConditioning, PlannedGaussians, plan_components
 from skillseq.planning.viterbi import Segment
 from skillseq.skill import Skill
 from skillseq.state import State, as_state
@@ -70,7 +70,7 @@ class SkillSegment:
 
 
 @dataclass(frozen=True, eq=False)
-class Plan:
+class Plan(PlannedGaussians):
     """A planned state sequence s* over a composed model (docs/theory.md §14 step 2).
 
     Attributes:
@@ -96,17 +96,6 @@ class Plan:
     goal: np.ndarray | None
     velocity_means: np.ndarray | None = None
     joint_covariances: np.ndarray | None = None
-
-    @property
-    def gaussians(self) -> TrackedGaussians:
-        """The planned Gaussians of every step."""
-        return TrackedGaussians(self.means, self.covariances, self.velocity_means, self.joint_covariances)
-
-    @property
-    def tracking_targets(self) -> dict:
-        """The keyword arguments of :func:`skillseq.planning.lqt.track` after the start
-        (:attr:`skillseq.planning.plan.TrackedGaussians.tracking_targets`)."""
-        return self.gaussians.tracking_targets
 
     @property
     def horizon(self) -> int:

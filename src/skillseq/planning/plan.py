@@ -120,8 +120,29 @@ def condition_on_goal_gaussians(gaussians: TrackedGaussians, components: np.ndar
     return TrackedGaussians(means, covariances, velocity_means, joint)
 
 
+class PlannedGaussians:
+    """What a plan of a skill (:class:`ComponentPlan`) or a task (:class:`skillseq.task.Plan`) gives the LQT, from
+    its fields ``means``, ``covariances``, ``velocity_means`` and ``joint_covariances``."""
+
+    means: np.ndarray
+    covariances: np.ndarray
+    velocity_means: np.ndarray | None
+    joint_covariances: np.ndarray | None
+
+    @property
+    def gaussians(self) -> TrackedGaussians:
+        """The planned Gaussians of every step."""
+        return TrackedGaussians(self.means, self.covariances, self.velocity_means, self.joint_covariances)
+
+    @property
+    def tracking_targets(self) -> dict:
+        """The keyword arguments of :func:`skillseq.planning.lqt.track` after the start
+        (:attr:`TrackedGaussians.tracking_targets`)."""
+        return self.gaussians.tracking_targets
+
+
 @dataclass(frozen=True, eq=False)
-class ComponentPlan:
+class ComponentPlan(PlannedGaussians):
     """The most likely component sequence s* of a TP-HSMM and the Gaussians it selects.
 
     Attributes:
@@ -141,17 +162,6 @@ class ComponentPlan:
     covariances: np.ndarray
     velocity_means: np.ndarray | None = None
     joint_covariances: np.ndarray | None = None
-
-    @property
-    def gaussians(self) -> TrackedGaussians:
-        """The planned Gaussians of every step."""
-        return TrackedGaussians(self.means, self.covariances, self.velocity_means, self.joint_covariances)
-
-    @property
-    def tracking_targets(self) -> dict:
-        """The keyword arguments of :func:`skillseq.planning.lqt.track` after the start
-        (:attr:`TrackedGaussians.tracking_targets`)."""
-        return self.gaussians.tracking_targets
 
     @property
     def horizon(self) -> int:
