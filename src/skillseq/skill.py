@@ -23,7 +23,7 @@ from skillseq.errors import InvalidDemonstration, InvalidInput, InvalidModelFile
 from skillseq.geometry import frames as frame_ops
 from skillseq.geometry.velocity import tangent_velocities
 from skillseq.models.conditions import ConditionModels, conditions_from_record, conditions_to_record, learn_conditions
-from skillseq.models.learning import LearningOptions, LearningResult, learn_tphsmm
+from skillseq.models.learning import LearningOptions, LearningResult, learn_tphsmm, quantity_blocks
 from skillseq.models.tphsmm import TPHSMM, model_from_record, model_to_record
 from skillseq.planning import lqt
 from skillseq.planning.lqt import TrackingOptions
@@ -203,13 +203,18 @@ class Skill(archive.Archived):
     @property
     def n_parameters(self) -> int:
         """Free parameters ``p`` of Θ: 35 per frame factor (a mean on R³×S³×R¹, 7 dimensions, and a symmetric
-        7×7 covariance), 2 per component (duration mean and std), ``|{π_k > 0}| − 1`` initial probabilities
-        and ``Σ_k (|{a_kj > 0}| + [ε_k > 0] − 1)`` transition/exit probabilities (each row sums to 1)."""
+        7×7 covariance; 20 when every factor's covariance is block diagonal over position, orientation and
+        gripper, docs/theory.md §6.8), 2 per component (duration mean and std), ``|{π_k > 0}| − 1`` initial
+        probabilities and ``Σ_k (|{a_kj > 0}| + [ε_k > 0] − 1)`` transition/exit probabilities (each row sums
+        to 1). Only the pose part counts: :meth:`score` and :meth:`bic` see the poses (eq. (3))."""
         model = self.model
         factors = int(model.factor_mask.sum())
         rows = np.count_nonzero(model.trans, axis=1) + (model.exit > 0)
         transitions = int(np.sum(np.maximum(rows - 1, 0)))
-        return 35 * factors + 2 * model.n_components + len(model.initial_components) - 1 + transitions
+        used = model.factor_covariances[model.factor_mask]
+        blocks = bool(np.all(used[:, ~quantity_blocks(7)] == 0.0))
+        per_factor = 20 if blocks else 35
+        return per_factor * factors + 2 * model.n_components + len(model.initial_components) - 1 + transitions
 
     def _log_likelihood(self, demonstrations: Sequence[Demonstration]) -> tuple[float, int]:
         if isinstance(demonstrations, Demonstration):

@@ -272,3 +272,19 @@ def test_the_command_line_learns_block_covariances(tmp_path):
                      "--covariance-structure", structure, "-o", str(path)]) == 0
         cross = ss.Skill.load(path).model.factor_covariances[..., POSITION[:, None], ORIENTATION]
         assert np.all(cross == 0.0) == zero
+
+
+def test_bic_counts_20_parameters_per_block_factor():
+    """Skill.n_parameters: 7 mean + 6 position + 6 orientation + 1 gripper covariance entries per factor with
+    blocks, 7 + 28 with full covariances; durations, initial and transition probabilities as before."""
+    rng = np.random.default_rng(2)
+    demos = [via_demonstration(valve(o, 4 * o), rng) for o in np.linspace(-0.1, 0.1, 4)]
+    for structure, per_factor in (("blocks", 20), ("full", 35)):
+        skill = ss.Skill.learn("via", demos, ["valve", "table"], 3, options=LearningOptions(covariance_structure=structure))
+        model = skill.model
+        rows = [np.count_nonzero(model.trans[k]) + (model.exit[k] > 0) for k in range(model.n_components)]
+        expected = (per_factor * 2 * model.n_components + 2 * model.n_components + np.count_nonzero(model.init) - 1
+                    + sum(r - 1 for r in rows if r > 0))
+        assert skill.n_parameters == expected
+        n = sum(demo.n_samples for demo in demos)
+        assert skill.bic(demos) == pytest.approx(-2 * skill.score(demos) * n + expected * np.log(n))
