@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from skillseq.errors import NumericalError
@@ -106,6 +106,7 @@ def test_product_is_batched_with_masks(rng):
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**32 - 1))
+@example(3178)          # one order's search ended at J = 51.2 off the cut, the other's at 33.5 next to it
 def test_product_is_independent_of_factor_order(seed):
     rng = np.random.default_rng(seed)
     center = random_robot_states(rng, 1)[0]
@@ -114,12 +115,10 @@ def test_product_is_independent_of_factor_order(seed):
     order = rng.permutation(3)
     mean_a, cov_a, report = product_mode(means, covs)
     mean_b, cov_b, report_b = product_mode(means[order], covs[order])
-    # Where J's infimum lies on a cut locus (J jumps there; see stats.product) the point where a run
-    # stopped next to it is not claimed to be unique; either order may be the one that reaches the cut
-    # (seed 3178: one order ends at J = 51.2 off the cut, the other at J = 33.5 on it).
-    assume(not report.on_cut and not report_b.on_cut)
     np.testing.assert_allclose(manifold.log(mean_a, mean_b), 0.0, atol=1e-8)
     np.testing.assert_allclose(cov_a, cov_b, atol=1e-8)
+    assert report.on_cut == report_b.on_cut
+    np.testing.assert_allclose(report.objective, report_b.objective, rtol=1e-10)
 
 
 @settings(max_examples=30, deadline=None)
@@ -129,7 +128,6 @@ def test_product_commutes_with_frame_action(frame, center, seed):
     means = manifold.exp(center, 0.3 * rng.normal(size=(2, 7)))
     covs = np.stack([random_spd(rng, 7, 0.1) for _ in range(2)])
     mean, cov, report = product_mode(means, covs)
-    assume(not report.on_cut)
     moved_means, moved_covs = gaussian.transform(means, covs, frame)
     moved_mean, moved_cov = gaussian_product(moved_means, moved_covs)
     expected_mean, expected_cov = gaussian.transform(mean, cov, frame)
@@ -175,13 +173,12 @@ def test_compiled_product_equals_the_numpy_reference(seed, n_products, n_factors
         warnings.simplefilter("ignore", RuntimeWarning)   # both warn alike on a hard product; compared below
         mean, cov, report = product_mode(means, covs, mask)
         expected_mean, expected_cov, expected = product_mode_reference(means, covs, mask)
-    # Next to a jump of J on a cut locus the point where a run stops is not unique (stats.product): there
-    # both must say so; elsewhere they must agree.
+    # Both search the cut loci alike (stats.product_cut and its kernel), so they agree there too.
     np.testing.assert_array_equal(report.on_cut, expected.on_cut)
-    regular = ~report.on_cut
-    np.testing.assert_allclose(report.objective[regular], expected.objective[regular], rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(manifold.log(expected_mean[regular], mean[regular]), 0.0, atol=1e-6)
-    np.testing.assert_allclose(cov[regular], expected_cov[regular], rtol=1e-5, atol=1e-9)
+    np.testing.assert_array_equal(report.cut_factor, expected.cut_factor)
+    np.testing.assert_allclose(report.objective, expected.objective, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(manifold.log(expected_mean, mean), 0.0, atol=1e-6)
+    np.testing.assert_allclose(cov, expected_cov, rtol=1e-5, atol=1e-9)
     np.testing.assert_array_equal(report.converged, expected.converged)
     alone = mask.sum(axis=1) == 1
     np.testing.assert_array_equal(mean[alone], means[alone][mask[alone]])

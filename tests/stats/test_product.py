@@ -5,6 +5,12 @@ e_i = (p − p_i, ½ rotvec(R_iᵀ R), g − g_i) is Log_{μ_i}(x) in left-trivi
 rotation vector). The reference minimizer is scipy's Levenberg–Marquardt on the residuals L_iᵀ e_i
 (Λ_i = L_i L_iᵀ) over the chart v ↦ (p₀ + v_p, R₀ exp(2 v_q), g₀ + v_g), started from every factor's mean
 and from random points, each run re-centred until it stops moving.
+
+J jumps on a factor's cut locus, the orientations half a turn from the factor's (Log there is ±(π/2) n,
+n the rotation axis, and the sign flips the position–orientation cross terms). Its infimum can lie there;
+the reference for that case minimizes, for each factor c, J on c's cut with c's error (p − p_c, (π/2) n,
+g − g_c) over n on the whole sphere (n and −n are the two sides of the jump), by Levenberg–Marquardt over
+the chart w ↦ n = (n₀ + B w)/‖n₀ + B w‖ (B a basis of n₀^⊥), from random axes n₀.
 """
 
 import numpy as np
@@ -66,6 +72,76 @@ def _reference_minimum(means, covariances, rng, n_random):
     return best
 
 
+def _cut_point(p, n, g, means, c):
+    """The point with position p, extras g and the orientation half a turn about n from factor c's."""
+    q = (_rotation(means[c]) * Rotation.from_rotvec(np.pi * n)).as_quat()
+    return np.r_[p, q[3], q[:3], g]
+
+
+def _cut_objective(v, base_n, means, precisions, c):
+    """J on factor c's cut, c's error on the branch n; v = (p, w, g) with n = normalize(n₀ + B w)."""
+    n = _cut_axis(base_n, v[3:5])
+    errors = _errors(_cut_point(v[:3], n, v[5:], means, c), means)
+    errors[c, 3:6] = 0.5 * np.pi * n
+    return errors
+
+
+def _cut_axis(base_n, w):
+    helper = np.eye(3)[np.argmin(np.abs(base_n))]
+    first = np.cross(base_n, helper)
+    first /= np.linalg.norm(first)
+    n = base_n + w[0] * first + w[1] * np.cross(base_n, first)
+    return n / np.linalg.norm(n)
+
+
+def _reference_cut_minimum(means, covariances, rng, n_random):
+    """Lowest J over every factor's cut locus: Levenberg–Marquardt from ``n_random`` random axes per factor."""
+    precisions = np.linalg.inv(covariances)
+    factors = np.linalg.cholesky(precisions)
+    best = None
+    for c in range(len(means)):
+        def residuals(v, base_n):
+            return np.einsum("pji,pj->pi", factors, _cut_objective(v, base_n, means, precisions, c)).ravel()
+
+        for _ in range(n_random):
+            n = rng.normal(size=3)
+            n /= np.linalg.norm(n)
+            v = np.r_[means[c, :3], 0.0, 0.0, means[c, 7:]]
+            for _ in range(8):
+                fit = least_squares(residuals, v, args=(n,), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+                moved = np.linalg.norm(fit.x[3:5])
+                n, v = _cut_axis(n, fit.x[3:5]), np.r_[fit.x[:3], 0.0, 0.0, fit.x[5:]]
+                if moved < 1e-12:
+                    break
+            value = 2 * fit.cost
+            if best is None or value < best[1]:
+                best = ((c, n, v), value)
+    return best
+
+
+def _cut_gradient(mean, means, precisions, c):
+    """∇ of J on factor c's cut (c's error on the branch of ``mean``'s side) in (p, w, g) at ``mean``, by
+    the Richardson-extrapolated five-point stencil (h = 4e-3, 2e-3); ``mean`` may lie within 1e-9 of the cut."""
+    rotvec = (_rotation(means[c]).inv() * _rotation(mean)).as_rotvec()
+    n = rotvec / np.linalg.norm(rotvec)
+    v0 = np.r_[mean[:3], 0.0, 0.0, mean[7:]]
+
+    def value(v):
+        errors = _cut_objective(v, n, means, precisions, c)
+        return float(np.einsum("pi,pij,pj->", errors, precisions, errors))
+
+    gradient = np.empty(len(v0))
+    for a in range(len(v0)):
+        stencil = []
+        for h in (4e-3, 2e-3):
+            e = np.zeros(len(v0))
+            e[a] = h
+            f = [value(v0 + s * e) for s in (-2, -1, 1, 2)]
+            stencil.append((f[0] - 8 * f[1] + 8 * f[2] - f[3]) / (12 * h))
+        gradient[a] = (16 * stencil[1] - stencil[0]) / 15
+    return gradient, np.pi - np.linalg.norm(rotvec)
+
+
 def _chart_gradient(x, means, precisions):
     """∇ of v ↦ J(chart_x(v)) at 0 by finite differences: central with h = 1 cm in p and g, where J is
     quadratic (exact up to rounding); in v_q the five-point stencil at h = 4e-3 and 2e-3, Richardson-
@@ -108,17 +184,24 @@ def _factors_apart(angle, rng, n_factors=2):
     return np.stack(means), np.stack(covariances)
 
 
-def _assert_is_the_minimum(mean, report, means, covariances, rng, n_random=6):
-    """J at ``mean`` within 1e-8 relative of the reference's best and a vanishing gradient (unless the
-    report says the infimum lies on a cut locus, where J jumps)."""
+def _assert_is_the_minimum(mean, report, means, covariances, rng, n_random=6, n_cut=0):
+    """J at ``mean`` within 1e-8 relative of the reference's best (off the cut loci, and with ``n_cut``
+    random axes per factor on them) and a vanishing gradient: of J, or, where the report says μ̂ lies on
+    factor c's cut locus, of J on that cut from the lower side of the jump (there J's own gradient does
+    not vanish: the infimum is not a stationary point)."""
     precisions = np.linalg.inv(covariances)
     value = _objective(mean, means, precisions)
     _, best = _reference_minimum(means, covariances, rng, n_random)
+    if n_cut:
+        best = min(best, _reference_cut_minimum(means, covariances, rng, n_cut)[1])
     assert value <= best * (1 + 1e-8), (value, best)
     np.testing.assert_allclose(report.objective, value, rtol=1e-10)
     if report.on_cut:
-        assert not report.converged
+        gradient, distance = _cut_gradient(mean, means, precisions, int(report.cut_factor))
+        assert distance < 1e-9 and np.linalg.norm(gradient) < 1e-8, (distance, gradient)
+        assert report.gradient_norm < 1e-8 and report.converged
         return
+    assert report.cut_factor == -1
     assert np.linalg.norm(_chart_gradient(mean, means, precisions)) < 1e-8
     assert report.gradient_norm < 1e-8 and report.converged
 
@@ -129,7 +212,47 @@ def test_product_is_the_minimum_of_j_for_factors_apart(angle):
     for _ in range(4):
         means, covariances = _factors_apart(angle, rng, n_factors=int(rng.integers(2, 4)))
         mean, _, report = product_mode(means, covariances)
-        _assert_is_the_minimum(mean, report, means, covariances, rng)
+        _assert_is_the_minimum(mean, report, means, covariances, rng, n_cut=4)
+
+
+def _broad_factors(seed):
+    """Three broad random factors (the factor-order property's generator in tests/stats/test_gaussian.py)."""
+    from skillseq.geometry import manifold
+    from tests.conftest import random_robot_states, random_spd
+    rng = np.random.default_rng(seed)
+    center = random_robot_states(rng, 1)[0]
+    means = manifold.exp(center, 0.4 * rng.normal(size=(3, 7)))
+    return means, np.stack([random_spd(rng, 7, 0.1) for _ in range(3)])
+
+
+# Seeds of _broad_factors (found by scanning seeds 0–399 with the reference) whose J has its infimum on a
+# factor's cut locus, 3178 the one hypothesis found; in 137, 309, 314 and 3178 the search without the cut
+# search ended off the cut, at a higher J.
+ON_CUT_SEEDS = (3, 60, 137, 208, 304, 309, 314, 333, 3178)
+# Seeds whose minimum is regular but within 0.1 S³-rad of a factor's cut locus.
+NEAR_CUT_SEEDS = (29, 82, 118, 185, 273, 312)
+
+
+@pytest.mark.parametrize("seed", ON_CUT_SEEDS + NEAR_CUT_SEEDS)
+def test_product_is_the_minimum_of_j_on_and_near_the_cut(seed):
+    means, covariances = _broad_factors(seed)
+    rng = np.random.default_rng(seed)
+    for order in (np.arange(3), np.array([2, 0, 1])):
+        mean, _, report = product_mode(means[order], covariances[order])
+        _assert_is_the_minimum(mean, report, means[order], covariances[order], rng, n_random=6, n_cut=6)
+        assert report.on_cut == (seed in ON_CUT_SEEDS)
+
+
+def test_search_without_the_cut_search_misses_the_infimum_on_the_cut():
+    """Seed 3178 in the order hypothesis found: the multi-start Newton search alone ends at J = 51.2 off
+    the cut; the infimum (both orders, and the reference) is 32.77 on factor 0's cut."""
+    from skillseq.stats.product import ProductOptions
+    means, covariances = _broad_factors(3178)
+    _, _, alone = product_mode(means, covariances, options=ProductOptions(cut_search=False))
+    mean, _, report = product_mode(means, covariances)
+    _, best = _reference_cut_minimum(means, covariances, np.random.default_rng(0), 6)
+    assert not alone.on_cut and alone.objective > 1.5 * best
+    assert report.on_cut and report.cut_factor == 0 and report.objective <= best * (1 + 1e-8)
 
 
 def test_product_covariance_is_the_inverse_of_the_moved_precisions():
@@ -176,8 +299,7 @@ def baxter_factors():
 
 
 def _single(report, k):
-    return type(report)(**{name: getattr(report, name)[k] for name in
-                           ("objective", "gradient_norm", "iterations", "converged", "on_cut", "start")})
+    return type(report)(**{name: getattr(report, name)[k] for name in type(report).__dataclass_fields__})
 
 
 def test_product_is_the_minimum_of_j_on_the_baxter_components(baxter_factors):
@@ -185,17 +307,19 @@ def test_product_is_the_minimum_of_j_on_the_baxter_components(baxter_factors):
     for means, covariances in baxter_factors:
         mean, _, report = product_mode(means, covariances)
         for k in range(len(means)):
-            _assert_is_the_minimum(mean[k], _single(report, k), means[k], covariances[k], rng, n_random=2)
+            _assert_is_the_minimum(mean[k], _single(report, k), means[k], covariances[k], rng, n_random=2, n_cut=1)
 
 
 def test_global_search_finds_the_minimum_no_factor_mean_leads_to(baxter_factors):
     """The initial component of the last case: from either factor's mean Newton ends next to a jump of J
-    (J ≈ 454 and 612); the global search finds J = 44.68 (the reference's best, 50 starts)."""
+    (J ≈ 454 and 612; the cut search lowers that to 84.4 on factor 0's cut); the global search finds
+    J = 44.68 (the reference's best, 50 starts)."""
     means, covariances = baxter_factors[-1][0][0], baxter_factors[-1][1][0]
-    _, _, local = product_mode(means, covariances, options=ProductOptions(search_angle=np.inf))
+    _, _, local = product_mode(means, covariances, options=ProductOptions(search_angle=np.inf, cut_search=False))
+    _, _, cut_only = product_mode(means, covariances, options=ProductOptions(search_angle=np.inf))
     mean, _, report = product_mode(means, covariances)
     _, best = _reference_minimum(means, covariances, np.random.default_rng(1), 48)
-    assert local.objective > 5 * best
+    assert local.objective > 5 * best and cut_only.objective > 1.5 * best
     assert report.start >= 2 and report.objective <= best * (1 + 1e-8) and report.converged
 
 

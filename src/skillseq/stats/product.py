@@ -32,9 +32,14 @@ From each start it runs Newton's method on the pull-back ``f(δ) = J(Exp_μ(δ))
 
 J jumps on a factor's cut locus (orientations half a turn from its mean) when its precision couples
 orientation with position: ``Log`` switches hemisphere there and the cross terms change sign. A run that
-creeps up to such a jump stops (another start reaches the far side). When the lowest J of all is next
-to a jump, the density has no maximum: the supremum is approached on the cut locus; the report says so
-(``on_cut``) and μ̂ is the point found next to it.
+creeps up to such a jump stops. J's infimum, the minimum of its lower envelope (on a cut the lower of
+the two one-sided values), can lie on a cut: the density then has no maximum, only a supremum
+approached from the lower side. So where a cut may hold a lower J than the runs found (a lower bound
+says), the search also minimizes J over that cut, with n over the whole sphere covering both sides
+(:mod:`skillseq.stats.product_cut`); where that is lower, μ̂ is returned ``1e-10`` S³-rad onto the
+lower side and the report says ``on_cut`` (``cut_factor``, and the gradient along the cut). The
+starts, the cut search's grid (in each factor's frame) and the final comparison by J do not depend on
+the order of the factors.
 
 Batched: all components and all starts iterate together; runs that converge or meet another run of
 the same product drop out.
@@ -55,6 +60,7 @@ import numpy as np
 from skillseq.errors import InvalidInput
 from skillseq.geometry import manifold, quaternion
 from skillseq.geometry.manifold import ORIENTATION, TANGENT_ORIENTATION
+from skillseq.stats import product_cut
 from skillseq.stats.gaussian import precision
 
 _CURVATURE_STEP = 1e-5
@@ -68,6 +74,11 @@ _MERGE_SCALE = 1e2
 _ROUNDING = 64
 """Safety factor on the estimate of J's rounding error (see :func:`_minimize`)."""
 _MAX_HALVINGS = 20
+_SIDE = 1e-10
+"""S³-rad from a cut locus at which a mode there is returned, on the lower side of J's jump: far above the
+rounding of the relative rotation's scalar part (≈1e-16), J within ``1e-10 ‖∇J‖`` of its limit."""
+_INWARD = 5e-2
+"""S³-rad into the lower side from which a run starts where J falls away from the cut (beyond _CUT_DISTANCE)."""
 
 
 @dataclass(frozen=True)
@@ -81,11 +92,14 @@ class ProductOptions:
         search_angle: products whose factor orientations are more than this many radians apart (largest
             pairwise rotation angle) are also started from the 24 orientations of
             :data:`SEARCH_ORIENTATIONS`; 0 searches always, ``inf`` never.
+        cut_search: also search the factors' cut loci where J's lower bound there is below the J found
+            (:mod:`skillseq.stats.product_cut`); False gives the search without it (for comparison).
     """
 
     max_iterations: int = 50
     gradient_tolerance: float = 1e-10
     search_angle: float = 1.0
+    cut_search: bool = True
 
     def __post_init__(self) -> None:
         if not self.search_angle >= 0:
@@ -102,13 +116,16 @@ class ProductReport:
 
     Attributes:
         objective: ``J(μ̂)``.
-        gradient_norm: ``‖∇J(μ̂)‖`` in tangent coordinates at μ̂.
+        gradient_norm: ``‖∇J(μ̂)‖`` in tangent coordinates at μ̂; on a cut locus the norm of the gradient
+            of J along the cut (J's own does not vanish there).
         iterations: Newton iterations of the kept run.
-        converged: gradient within tolerance, or neither J nor ‖g‖ can be lowered in floating point.
+        converged: gradient within tolerance, or neither J nor ‖g‖ can be lowered in floating point; on
+            a cut locus: the gradient along it within tolerance and J rising into the lower side.
         on_cut: the lowest J found lies next to a jump of J on a factor's cut locus (see the module
-            docstring); not converged, and not warned about: the density has no maximum.
-        start: what started the kept run: a factor slot (< P, its mean) or P + i for the i-th orientation
-            of the global search (:data:`SEARCH_ORIENTATIONS`).
+            docstring): the density has no maximum there, only a supremum.
+        start: what started the kept run: a factor slot (< P, its mean), P + i for the i-th orientation
+            of the global search (:data:`SEARCH_ORIENTATIONS`), or −1 for the search on a cut locus.
+        cut_factor: the factor slot on whose cut locus μ̂ lies (−1 for none).
     """
 
     objective: np.ndarray
@@ -117,6 +134,7 @@ class ProductReport:
     converged: np.ndarray
     on_cut: np.ndarray
     start: np.ndarray
+    cut_factor: np.ndarray
 
 
 def gaussian_product(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray | None = None,
@@ -154,9 +172,12 @@ def product_mode(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray | 
     means, covariances, mask, precisions, single = _prepared(means, covariances, mask, precisions)
     mean, covariance, *fields = product_kernel.modes(
         np.ascontiguousarray(means), np.ascontiguousarray(precisions), np.ascontiguousarray(mask),
-        _wide(means, mask, options), SEARCH_ORIENTATIONS, int(options.max_iterations),
+        _wide(means, mask, options), _reference_factor(covariances, mask), SEARCH_ORIENTATIONS,
+        int(options.max_iterations),
         float(options.gradient_tolerance))
-    report = ProductReport(*fields)
+    report = ProductReport(*fields, cut_factor=np.full(len(mean), -1))
+    mean, covariance, report = _cut_searched(mean, covariance, report, means, covariances, precisions, mask, options,
+                                             True)
     return _finished(mean, covariance, report, covariances, mask, single, options)
 
 
@@ -173,9 +194,10 @@ def product_mode_reference(means: np.ndarray, covariances: np.ndarray, mask: np.
     covariance = np.zeros_like(covariances[:, 0])
     fields = {"objective": np.zeros(n_products), "gradient_norm": np.zeros(n_products),
               "iterations": np.zeros(n_products, int), "converged": np.ones(n_products, bool),
-              "on_cut": np.zeros(n_products, bool), "start": first_factor}
+              "on_cut": np.zeros(n_products, bool), "start": first_factor, "cut_factor": np.full(n_products, -1)}
     if not alone.all():
-        starts, product_of_row, start_of_row = _starts(means, precisions, mask, alone, _wide(means, mask, options))
+        starts, product_of_row, start_of_row = _starts(means, precisions, covariances, mask, alone,
+                                                          _wide(means, mask, options))
         runs = _minimize(starts, means[product_of_row], precisions[product_of_row], product_of_row, options)
         # Keep the lowest J of each product's runs (ties: the first run).
         order = np.lexsort((np.arange(len(runs.objective)), runs.objective, product_of_row))
@@ -188,7 +210,61 @@ def product_mode_reference(means: np.ndarray, covariances: np.ndarray, mask: np.
         fields["start"][~alone] = start_of_row[chosen]
         for name in ("objective", "gradient_norm", "iterations", "converged", "on_cut"):
             fields[name][~alone] = getattr(runs, name)[chosen]
-    return _finished(mean, covariance, ProductReport(**fields), covariances, mask, single, options)
+    mean, covariance, report = _cut_searched(mean, covariance, ProductReport(**fields), means, covariances,
+                                             precisions, mask, options, False)
+    return _finished(mean, covariance, report, covariances, mask, single, options)
+
+
+def _cut_searched(mean, covariance, report, means, covariances, precisions, mask, options, compiled):
+    """The search on the factors' cut loci (:mod:`skillseq.stats.product_cut`) for the products where a cut
+    may hold a lower J than the search found; where one does, μ̂ moves there (just onto the lower side of
+    the jump, ``_SIDE`` from it) and the report says ``on_cut``. Where J also falls from there into that
+    side, a Newton run from ``_INWARD`` inside the side is kept if it ends lower."""
+    several = mask.sum(axis=1) > 1
+    if not options.cut_search or not several.any():
+        return mean, covariance, report
+    bounds = product_cut.cut_bounds(means, covariances, mask)
+    candidate = several[:, None] & (bounds < report.objective[:, None])
+    if not candidate.any():
+        return mean, covariance, report
+    product_of_row, cut = np.nonzero(candidate)
+    found = product_cut.cut_minima(means[product_of_row], precisions[product_of_row], cut,
+                                   mean[product_of_row, ORIENTATION], int(options.max_iterations),
+                                   float(options.gradient_tolerance), compiled)
+    order = np.lexsort((cut, found.objective, product_of_row))              # ties (measure zero): lower slot
+    first = np.r_[True, product_of_row[order][1:] != product_of_row[order][:-1]]
+    chosen = order[first]
+    chosen = chosen[found.objective[chosen] < report.objective[product_of_row[chosen]]]
+    if chosen.size == 0:
+        return mean, covariance, report
+    products = product_of_row[chosen]
+    tangent = np.zeros((len(chosen), precisions.shape[-1]))
+    tangent[:, TANGENT_ORIENTATION] = -found.direction[chosen]
+    point = manifold.exp(found.point[chosen], _SIDE * tangent)
+    objective = product_objective(point, means[products], precisions[products])
+    fields = {name: getattr(report, name).copy() for name in ProductReport.__dataclass_fields__}
+    fields["objective"][products], fields["gradient_norm"][products] = objective, found.gradient_norm[chosen]
+    fields["iterations"][products], fields["on_cut"][products] = found.iterations[chosen], True
+    # A KKT point of J's lower envelope only if J rises into the lower side.
+    fields["converged"][products] = found.converged[chosen] & (found.inward_slope[chosen] >= 0)
+    fields["start"][products], fields["cut_factor"][products] = -1, cut[chosen]
+    mean, covariance = mean.copy(), covariance.copy()
+    mean[products] = point
+    falling = np.flatnonzero(found.inward_slope[chosen] < 0)
+    if falling.size:
+        inside = manifold.exp(found.point[chosen[falling]], _INWARD * tangent[falling])
+        runs = _minimize(inside, means[products[falling]], precisions[products[falling]], np.arange(len(falling)),
+                         options)
+        lower = np.flatnonzero(runs.objective < objective[falling])
+        rows = products[falling[lower]]
+        mean[rows] = runs.point[lower]
+        for name in ("objective", "gradient_norm", "iterations", "converged", "on_cut"):
+            fields[name][rows] = getattr(runs, name)[lower]
+        fields["start"][rows], fields["cut_factor"][rows] = -1, -1
+    gauss_newton = _derivatives(mean[products], means[products], precisions[products], curvature=False)[2]
+    inverse = np.linalg.inv(0.5 * gauss_newton)
+    covariance[products] = 0.5 * (inverse + np.swapaxes(inverse, -1, -2))
+    return mean, covariance, ProductReport(**fields)
 
 
 def _prepared(means, covariances, mask, precisions):
@@ -256,16 +332,25 @@ def _octahedral_rotations() -> np.ndarray:
 
 
 SEARCH_ORIENTATIONS = _octahedral_rotations()
-"""Orientations (relative to the first factor's) of the global search: every rotation is within 63° of
+"""Orientations (relative to the most certain factor's) of the global search: every rotation is within 63° of
 one of them."""
 
 
-def _starts(means: np.ndarray, precisions: np.ndarray, mask: np.ndarray, alone: np.ndarray,
-            wide: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _reference_factor(covariances: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``(K,)`` the slot of each product's most certain factor (smallest ``log det Σ``; exact ties: the
+    lower slot), whose orientation the global search's grid is relative to: chosen by the factors
+    themselves, not by their order."""
+    used = mask[..., None, None]
+    log_det = np.linalg.slogdet(np.where(used, covariances, np.eye(covariances.shape[-1])))[1]
+    return np.argmin(np.where(mask, log_det, np.inf), axis=1)
+
+
+def _starts(means: np.ndarray, precisions: np.ndarray, covariances: np.ndarray, mask: np.ndarray,
+            alone: np.ndarray, wide: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Start points ``(R, n)``, their product ``(R,)`` and start label ``(R,)`` (see :class:`ProductReport`).
 
     Every factor's mean starts a run; the ``wide (K,)`` products are also started from the orientations
-    ``q_1 ⊗ g``, g in :data:`SEARCH_ORIENTATIONS` (q_1 the first factor's), each with its best position and
+    ``q_r ⊗ g``, g in :data:`SEARCH_ORIENTATIONS` (q_r the most certain factor's), each with its best position and
     extra coordinates (:func:`_best_rest`), because their J can have minima far from every factor's mean.
     """
     n_products, n_factors, _ = means.shape
@@ -275,7 +360,7 @@ def _starts(means: np.ndarray, precisions: np.ndarray, mask: np.ndarray, alone: 
     wide = np.flatnonzero(wide)
     if wide.size == 0:
         return starts, product_of_row, start_of_row
-    first = np.argmax(mask[wide], axis=1)
+    first = _reference_factor(covariances[wide], mask[wide])
     n_grid = len(SEARCH_ORIENTATIONS)
     grid = quaternion.multiply(means[wide, first][:, None, ORIENTATION], SEARCH_ORIENTATIONS[None])  # (W, G, 4)
     products = np.repeat(wide, n_grid)
@@ -286,17 +371,10 @@ def _starts(means: np.ndarray, precisions: np.ndarray, mask: np.ndarray, alone: 
 
 def _best_rest(orientation: np.ndarray, means: np.ndarray, precisions: np.ndarray) -> np.ndarray:
     """Points ``(R, n)`` with the given orientations ``(R, 4)`` and the position and extra coordinates
-    that minimize J for them (J is quadratic in those: a weighted least-squares solve)."""
-    n, d = means.shape[-1], precisions.shape[-1]
-    rest = np.r_[0:3, 6:d]                                   # tangent indices of position and extras
+    that minimize J for them (:func:`skillseq.stats.product_cut.best_rest`)."""
     residual = manifold.quat_log(quaternion.multiply(quaternion.conjugate(means[..., ORIENTATION]),
                                                      orientation[:, None, :]))                # (R, P, 3)
-    block = precisions[:, :, rest][:, :, :, rest]
-    cross = precisions[:, :, rest][:, :, :, TANGENT_ORIENTATION]
-    values = means[..., np.r_[0:3, 7:n]]
-    right = (block @ values[..., None] - cross @ residual[..., None]).sum(axis=1)[..., 0]
-    solution = np.linalg.solve(block.sum(axis=1), right[..., None])[..., 0]
-    return np.concatenate([solution[:, :3], orientation, solution[:, 3:]], axis=-1)
+    return product_cut.best_rest(orientation, residual, means, precisions)
 
 
 @dataclass

@@ -301,10 +301,11 @@ def _best_rest(orientation, means, precisions, count, out):
 
 
 @njit(cache=True)
-def modes(factor_means, factor_precisions, mask, search, orientations, max_iterations, tolerance):
+def modes(factor_means, factor_precisions, mask, search, reference, orientations, max_iterations, tolerance):
     """Modes of the products of the masked factors of K components (see :mod:`skillseq.stats.product`).
 
-    ``search (K,)`` marks the components also started from ``q_1 ⊗ g`` for g in ``orientations (G, 4)``.
+    ``search (K,)`` marks the components also started from ``q_r ⊗ g`` for g in ``orientations (G, 4)``,
+    q_r the orientation of the factor in slot ``reference (K,)``.
     Returns means ``(K, n)``, covariances ``(K, d, d)``, J, ‖g‖, iterations, converged, on_cut and start
     ``(K,)`` each; single factors are copied (their covariance is filled in by the caller).
     """
@@ -339,6 +340,10 @@ def modes(factor_means, factor_precisions, mask, search, orientations, max_itera
             start_out[k] = labels[0]
             continue
         best = np.inf
+        anchor = 0
+        for i in range(count):
+            if labels[i] == reference[k]:
+                anchor = i
         n_starts = count + (orientations.shape[0] if search[k] else 0)
         ends = np.empty((n_starts, n))
         end_values = np.empty(n_starts)
@@ -349,7 +354,7 @@ def modes(factor_means, factor_precisions, mask, search, orientations, max_itera
                 label = labels[s]
             else:
                 g = s - count
-                _quat_multiply(means[0, 3:7], orientations[g], work[6])
+                _quat_multiply(means[anchor, 3:7], orientations[g], work[6])
                 _best_rest(work[6], means, precisions, count, start)
                 label = n_factors + g
             x, value, gradient_norm, iterations, converged, on_cut = _run(
