@@ -244,15 +244,16 @@ def test_product_is_the_minimum_of_j_on_and_near_the_cut(seed):
 
 
 def test_search_without_the_cut_search_misses_the_infimum_on_the_cut():
-    """Seed 3178 in the order hypothesis found: the multi-start Newton search alone ends at J = 51.2 off
-    the cut; the infimum (both orders, and the reference) is 32.77 on factor 0's cut."""
+    """Seed 3178, the case hypothesis found: the multi-start Newton search alone stops where a run crept up
+    to the jump, J = 33.45 (before the grid was taken relative to the most certain factor, one order ended
+    at 51.2 off the cut); the infimum, 32.77 on factor 0's cut, needs the search along the cut."""
     from skillseq.stats.product import ProductOptions
     means, covariances = _broad_factors(3178)
     _, _, alone = product_mode(means, covariances, options=ProductOptions(cut_search=False))
     mean, _, report = product_mode(means, covariances)
     _, best = _reference_cut_minimum(means, covariances, np.random.default_rng(0), 6)
-    assert not alone.on_cut and alone.objective > 1.5 * best
-    assert report.on_cut and report.cut_factor == 0 and report.objective <= best * (1 + 1e-8)
+    assert alone.objective > best * (1 + 1e-2) and not alone.converged
+    assert report.on_cut and report.cut_factor == 0 and report.objective <= best * (1 + 1e-8) and report.converged
 
 
 def test_product_covariance_is_the_inverse_of_the_moved_precisions():

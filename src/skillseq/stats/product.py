@@ -237,11 +237,17 @@ def _cut_searched(mean, covariance, report, means, covariances, precisions, mask
     chosen = chosen[found.objective[chosen] < report.objective[product_of_row[chosen]]]
     if chosen.size == 0:
         return mean, covariance, report
-    products = product_of_row[chosen]
     tangent = np.zeros((len(chosen), precisions.shape[-1]))
     tangent[:, TANGENT_ORIENTATION] = -found.direction[chosen]
     point = manifold.exp(found.point[chosen], _SIDE * tangent)
-    objective = product_objective(point, means[products], precisions[products])
+    objective = product_objective(point, means[product_of_row[chosen]], precisions[product_of_row[chosen]])
+    # Where the point lies on a second factor's cut too (where two cuts meet), F_c took that factor's
+    # principal branch, which the returned point need not share: keep only what lowers J itself.
+    lower = objective < report.objective[product_of_row[chosen]]
+    chosen, point, objective, tangent = chosen[lower], point[lower], objective[lower], tangent[lower]
+    if chosen.size == 0:
+        return mean, covariance, report
+    products = product_of_row[chosen]
     fields = {name: getattr(report, name).copy() for name in ProductReport.__dataclass_fields__}
     fields["objective"][products], fields["gradient_norm"][products] = objective, found.gradient_norm[chosen]
     fields["iterations"][products], fields["on_cut"][products] = found.iterations[chosen], True
