@@ -224,7 +224,11 @@ def _cut_searched(mean, covariance, report, means, covariances, precisions, mask
     if not options.cut_search or not several.any():
         return mean, covariance, report
     bounds = product_cut.cut_bounds(means, covariances, mask)
-    candidate = several[:, None] & (bounds < report.objective[:, None])
+    # Without a coupling of orientation and the rest a factor's term is even in its S³ error, so J has no
+    # jump on its cut, only a ridge (J falls off it on at least one side): no mode lies there.
+    rest = np.r_[0:3, 6:covariances.shape[-1]]
+    coupled = (covariances[..., rest, :][..., :, TANGENT_ORIENTATION] != 0).any(axis=(-1, -2))
+    candidate = several[:, None] & coupled & (bounds < report.objective[:, None])
     if not candidate.any():
         return mean, covariance, report
     product_of_row, cut = np.nonzero(candidate)
