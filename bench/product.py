@@ -8,9 +8,11 @@ Cases: every component of the Baxter valve skill (K = 8 and 12, leave-one-out fo
 held-out demonstration, and K = 12 learned on demonstrations 0–3 with the frames of every demonstration),
 and the composed grasp·re_orient·grasp·attach model of bench/sequencing.py (K = 492, three frames).
 
-Prints per case: CPU time per call of both (median of repeated calls, one BLAS thread recommended), how
-often and by how much the peer's J exceeds ours, our worst gradient norm and the products that needed the
-global search or ended on a cut locus. Never asserts.
+Prints per case: CPU time per call of both (median of repeated calls, one BLAS thread recommended), the
+time of ours over ours without the search on the cut loci (``ProductOptions(cut_search=False)``, measured
+beside it), how often and by how much the peer's J exceeds ours, our worst gradient norm and the products
+that needed the global search or ended on a cut locus (and how many of those the search without the cut
+search misses, J more than 1e-8 relative higher). Never asserts.
 
 Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/product.py``
 """
@@ -27,7 +29,7 @@ from skillseq.datasets import baxter_valve
 from skillseq.geometry import manifold
 from skillseq.geometry.frames import IDENTITY_POSE
 from skillseq.stats import gaussian
-from skillseq.stats.product import product_mode, product_objective
+from skillseq.stats.product import ProductOptions, product_mode, product_objective
 
 
 def peer_product(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -102,8 +104,9 @@ def main() -> None:
     for name, means, covariances in baxter_cases():
         rows.append(_row(name, means, covariances, np.ones(means.shape[:2], bool), 20))
     rows.append(_row(*composed_case(), 5))
-    header = ["case", "K", "ours [ms]", "peer [ms]", "peer/ours", "peer J worse (>1e-8 rel)", "largest J excess",
-              "our max ‖g‖", "global search kept", "on cut"]
+    header = ["case", "K", "ours [ms]", "peer [ms]", "peer/ours", "ours / ours without cut search",
+              "peer J worse (>1e-8 rel)", "largest J excess", "our max ‖g‖", "global search kept", "on cut",
+              "missed without cut search"]
     print("| " + " | ".join(header) + " |")
     print("|" + "|".join("---" for _ in header) + "|")
     for row in rows:
@@ -113,9 +116,12 @@ def main() -> None:
 def _row(name, means, covariances, mask, repeats):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        no_cut = ProductOptions(cut_search=False)
         ours_ms = cpu_ms(lambda: product_mode(means, covariances, mask), repeats)
+        no_cut_ms = cpu_ms(lambda: product_mode(means, covariances, mask, options=no_cut), repeats)
         peer_ms = cpu_ms(lambda: peer_product(means, covariances, mask), max(1, repeats // 5))
         _, _, report = product_mode(means, covariances, mask)
+        _, _, without = product_mode(means, covariances, mask, options=no_cut)
         peer = peer_product(means, covariances, mask)
     padded = np.where(mask[..., None, None], covariances, np.eye(covariances.shape[-1]))
     precisions = np.where(mask[..., None, None], gaussian.precision(padded), 0.0)
@@ -123,9 +129,11 @@ def _row(name, means, covariances, mask, repeats):
     excess = peer_j - report.objective
     worse = int(np.sum(excess > 1e-8 * np.abs(report.objective)))
     regular = ~report.on_cut
-    return [name, len(means), f"{ours_ms:.2f}", f"{peer_ms:.1f}", f"{peer_ms / ours_ms:.1f}", worse,
-            f"{excess.max():.3g}", f"{report.gradient_norm[regular].max():.1e}" if regular.any() else "-",
-            int(np.sum(report.start >= means.shape[1])), int(report.on_cut.sum())]
+    missed = int(np.sum(without.objective > report.objective * (1 + 1e-8)))
+    return [name, len(means), f"{ours_ms:.2f}", f"{peer_ms:.1f}", f"{peer_ms / ours_ms:.1f}",
+            f"{ours_ms / no_cut_ms:.2f}", worse, f"{excess.max():.3g}",
+            f"{report.gradient_norm[regular].max():.1e}" if regular.any() else "-",
+            int(np.sum(report.start >= means.shape[1])), int(report.on_cut.sum()), missed]
 
 
 if __name__ == "__main__":

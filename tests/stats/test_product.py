@@ -237,10 +237,10 @@ NEAR_CUT_SEEDS = (29, 82, 118, 185, 273, 312)
 def test_product_is_the_minimum_of_j_on_and_near_the_cut(seed):
     means, covariances = _broad_factors(seed)
     rng = np.random.default_rng(seed)
-    for order in (np.arange(3), np.array([2, 0, 1])):
-        mean, _, report = product_mode(means[order], covariances[order])
-        _assert_is_the_minimum(mean, report, means[order], covariances[order], rng, n_random=6, n_cut=6)
-        assert report.on_cut == (seed in ON_CUT_SEEDS)
+    order = rng.permutation(3)          # the order property itself is tested in tests/stats/test_gaussian.py
+    mean, _, report = product_mode(means[order], covariances[order])
+    _assert_is_the_minimum(mean, report, means[order], covariances[order], rng, n_random=6, n_cut=6)
+    assert report.on_cut == (seed in ON_CUT_SEEDS)
 
 
 def test_search_without_the_cut_search_misses_the_infimum_on_the_cut():
