@@ -243,6 +243,24 @@ def test_product_is_the_minimum_of_j_on_and_near_the_cut(seed):
     assert report.on_cut == (seed in ON_CUT_SEEDS)
 
 
+@pytest.mark.parametrize("seed", (56, 216))
+def test_product_where_two_cuts_meet(seed):
+    """Seeds of _broad_factors whose infimum lies where two factors' cut loci meet (two of 400): J there is
+    at most the reference's best, on and off the cuts, but the search along one cut stops at the other's
+    jump, so the report says on_cut without claiming convergence (the gradient along the curve where the
+    cuts meet is not driven to zero: a limitation)."""
+    means, covariances = _broad_factors(seed)
+    rng = np.random.default_rng(seed)
+    mean, _, report = product_mode(means, covariances)
+    precisions = np.linalg.inv(covariances)
+    value = _objective(mean, means, precisions)
+    best = min(_reference_minimum(means, covariances, rng, 6)[1], _reference_cut_minimum(means, covariances, rng, 6)[1])
+    assert value <= best * (1 + 1e-8), (value, best)
+    np.testing.assert_allclose(report.objective, value, rtol=1e-10)
+    angles = np.linalg.norm(_errors(mean, means)[:, 3:6], axis=-1)
+    assert report.on_cut and not report.converged and np.sum(angles > np.pi / 2 - 1e-6) == 2
+
+
 def test_search_without_the_cut_search_misses_the_infimum_on_the_cut():
     """Seed 3178, the case hypothesis found: the multi-start Newton search alone stops where a run crept up
     to the jump, J = 33.45 (before the grid was taken relative to the most certain factor, one order ended

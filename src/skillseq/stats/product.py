@@ -215,6 +215,18 @@ def product_mode_reference(means: np.ndarray, covariances: np.ndarray, mask: np.
     return _finished(mean, covariance, report, covariances, mask, single, options)
 
 
+def _other_cuts(point: np.ndarray, means: np.ndarray, mask: np.ndarray, cut: np.ndarray) -> np.ndarray:
+    """``(R, 3)`` the sum of the principal directions n_j (body coordinates) of the other factors on whose
+    cut locus the points ``(R, n)`` lie too (within 1e-6 S³-rad), zero where none: F_c took their principal
+    branch there, which a move along ``−n_j`` keeps (where two cuts meet)."""
+    relative = quaternion.multiply(quaternion.conjugate(means[..., ORIENTATION]), point[:, None, ORIENTATION])
+    relative = relative * np.where(relative[..., :1] < 0, -1.0, 1.0)
+    length = np.linalg.norm(relative[..., 1:], axis=-1, keepdims=True)
+    also = mask & (relative[..., 0] < 1e-6)
+    also[np.arange(len(cut)), cut] = False
+    return np.where(also[..., None], relative[..., 1:] / np.maximum(length, 1e-300), 0.0).sum(axis=1)
+
+
 def _cut_searched(mean, covariance, report, means, covariances, precisions, mask, options, compiled):
     """The search on the factors' cut loci (:mod:`skillseq.stats.product_cut`) for the products where a cut
     may hold a lower J than the search found; where one does, μ̂ moves there (just onto the lower side of
@@ -242,11 +254,14 @@ def _cut_searched(mean, covariance, report, means, covariances, precisions, mask
     if chosen.size == 0:
         return mean, covariance, report
     tangent = np.zeros((len(chosen), precisions.shape[-1]))
-    tangent[:, TANGENT_ORIENTATION] = -found.direction[chosen]
+    tangent[:, TANGENT_ORIENTATION] = -(found.direction[chosen] + _other_cuts(found.point[chosen],
+                                                                             means[product_of_row[chosen]],
+                                                                             mask[product_of_row[chosen]],
+                                                                             cut[chosen]))
     point = manifold.exp(found.point[chosen], _SIDE * tangent)
     objective = product_objective(point, means[product_of_row[chosen]], precisions[product_of_row[chosen]])
-    # Where the point lies on a second factor's cut too (where two cuts meet), F_c took that factor's
-    # principal branch, which the returned point need not share: keep only what lowers J itself.
+    # Keep only what lowers J itself at the returned point (a guard: where cuts meet the sides may not
+    # all be reachable at once).
     lower = objective < report.objective[product_of_row[chosen]]
     chosen, point, objective, tangent = chosen[lower], point[lower], objective[lower], tangent[lower]
     if chosen.size == 0:
