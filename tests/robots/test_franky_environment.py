@@ -129,8 +129,11 @@ def test_bad_references_are_refused_before_the_robot_moves(fake):
         env.track(straight_reference(far, [0.0, 0.0, 0.0]))
     with pytest.raises(InvalidInput, match=r"reference.states\[\d+\]: position .* outside the workspace"):
         env.track(straight_reference(start, [0.0, 0.0, -0.45], n=200))
-    with pytest.raises(InvalidInput, match=r"moves at .* m/s, faster than ControllerOptions.max_speed"):
-        env.track(straight_reference(start, [0.0, 0.0, -0.3], n=11))
+    # 1.5 m/s: slowed to the default speed limits (0.5 m/s), but refused without them or with limits above max_speed
+    for limits, said in ((None, ""), (robots_franky.PANDA_CARTESIAN_LIMITS, " after time scaling to speed_limits")):
+        unlimited = FrankyEnvironment(env.robot, env.gripper, controller=ControllerOptions(speed_limits=limits))
+        with pytest.raises(InvalidInput, match=rf"moves at 1\.500 m/s{said}, faster than ControllerOptions.max_speed"):
+            unlimited.track(straight_reference(start, [0.0, 0.0, -0.3], n=11))
     with pytest.raises(InvalidInput, match=r"reference.states\[0, 7\]: gripper opening 0\.1000 m outside \[0, 0\.0800\]"):
         env.track(straight_reference(start, [0.0, 0.0, 0.0], gripper=0.1))
     assert env.robot.motions == []

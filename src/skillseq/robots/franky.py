@@ -27,9 +27,9 @@ must return the same names every time.
 
 **Tracking.** :meth:`FrankyEnvironment.track` follows a reference ``(T, 8)`` sampled every ``dt``:
 
-* ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through the samples (one waypoint
-  every ``waypoint_period``), each with the reference's velocity there (:func:`reference_velocities`, from
-  the states themselves) and the reference's time to it as minimum time — the robot's own motion generator
+* ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through the samples (a waypoint every
+  ``round(waypoint_period/dt)`` samples, and the last), each with the reference's velocity there (:func:`reference_velocities`,
+  from the states themselves) and the reference's time to it as minimum time — the robot's own motion generator
   and joint impedance controller, which never goes faster than the reference and slows down where the
   dynamics limits (scaled by ``dynamics_factor``) demand;
 * ``mode="impedance"``: franky's client-side ``CartesianImpedanceTrackingMotion`` (torque control
@@ -37,10 +37,18 @@ must return the same names every time.
   reference twist as damping target — compliant, for contact-rich skills; expect a steady-state error of
   (joint friction)/(stiffness), millimetres at 1000 N/m.
 
+**Speed limits.** A reference faster somewhere than ``ControllerOptions.speed_limits`` (default
+:data:`DEFAULT_SPEED_LIMITS`, 0.5 m/s and 1.0 rad/s of the TCP) is followed more slowly there along the same
+samples: segment ``k`` takes ``g_k·dt`` (:func:`skillseq.planning.timing.time_scaling`), so sample ``k`` is due
+at ``dt·Σ_{j<k} g_j``, and the velocities sent (waypoint velocities, impedance target twists) are those of the
+time-scaled reference (:mod:`skillseq.robots.timeline`). A reference within the limits is followed exactly as
+without them.
+
 The states reported are the robot's at the reference instants of its clock: each is interpolated (on
 R³ × S³) between the two reads around the instant, each read taking pose and robot time from one state
-snapshot. A client descheduled for a while on a busy machine thus does not report the robot's later pose as
-the pose at the instant (which would add speed × delay, centimetres, of apparent tracking error).
+snapshot (:func:`skillseq.robots.timeline.state_at`). A client descheduled for a while on a busy machine thus
+does not report the robot's later pose as the pose at the instant (which would add speed × delay,
+centimetres, of apparent tracking error).
 
 The gripper follows the reference's 8th column: whenever it differs from the last commanded opening by
 more than ``GripperOptions.tolerance`` (and no gripper command is running) a ``grasp`` (closing) or
@@ -64,7 +72,8 @@ runs the robot's automatic error recovery.
 
 Why one file of more than 400 lines: it is one adapter, the :class:`skillseq.execution.Environment` protocol
 over franky, whose methods share the connection, the conventions at the border and the error mapping described
-above; recording lives in :mod:`skillseq.robots.recording`.
+above; recording lives in :mod:`skillseq.robots.recording`, the timing of a reference on the robot's clock (no
+franky in it) in :mod:`skillseq.robots.timeline`.
 """
 
 from __future__ import annotations
@@ -81,6 +90,8 @@ from skillseq import validation
 from skillseq.errors import GripperError, InvalidInput, MotionError, RobotError
 from skillseq.execution import Reference, TrackResult
 from skillseq.geometry import frames, manifold, quaternion
+from skillseq.planning.timing import SpeedLimits
+from skillseq.robots.timeline import Timeline, reference_velocities, state_at
 from skillseq.state import State
 
 EXTRA_HINT = "skillseq.robots.franky needs franky-control: pip install 'skillseq[franka]'"
@@ -93,6 +104,17 @@ GUIDING_MODES = ("zero_torque", "robot", "none")
 
 #: Metres: the reference's last opening is always commanded unless the last command is this close to it.
 FINAL_GRIPPER_TOLERANCE = 5e-4
+
+PANDA_CARTESIAN_LIMITS = SpeedLimits(linear=1.7, angular=2.5)
+"""The Panda's Cartesian speed limits (m/s, rad/s of the end effector) that libfranka and franky's motion
+generators enforce: a reference faster than these cannot be followed at its pace at all."""
+
+DEFAULT_SPEED_LIMITS = SpeedLimits(linear=0.5, angular=1.0)
+"""The TCP speeds :meth:`FrankyEnvironment.track` follows references at most by default (``ControllerOptions.
+speed_limits``), well below :data:`PANDA_CARTESIAN_LIMITS`: as in the simulated cell, because a Cartesian limit
+does not keep the joints within theirs near the wrist's and shoulder's aligned configurations, where a real
+robot stops with a joint-velocity reflex, and because a learned reference that starts far from where its
+demonstrations started asks for a leap (docs/real-robot.md, "Speed limits")."""
 
 
 def import_franky():
@@ -136,40 +158,6 @@ def twist_from_tangent(pose: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarr
     return velocity[:3].copy(), 2.0 * quaternion.rotate(pose[3:7], velocity[3:6])
 
 
-def reference_velocities(poses: np.ndarray, dt: float) -> np.ndarray:
-    """Tangent velocities ``(T, 7)`` of sampled robot states ``(T, 8)``: central differences
-    ``Log_{x_{k−1}}(x_{k+1}) / 2dt`` inside, one-sided at the first sample, zero at the last (a reference ends
-    at rest). Derived from the poses themselves so that a reference whose ``velocities`` are missing or
-    inconsistent cannot make the robot stop at every sample."""
-    velocities = np.zeros((len(poses), poses.shape[-1] - 1))
-    if len(poses) > 2:
-        velocities[1:-1] = manifold.log(poses[:-2], poses[2:]) / (2 * dt)
-    if len(poses) > 1:
-        velocities[0] = manifold.log(poses[0], poses[1]) / dt
-    return velocities
-
-
-def _state_at(reads: list[tuple[float, np.ndarray]], instant: float) -> np.ndarray:
-    """The robot state ``(8,)`` at robot time ``instant`` from timed reads ``(t, state)`` in time order, the last
-    at or after ``instant``: the geodesic interpolation between the last read at or before it and the next.
-
-    A state read late (the client descheduled on a busy machine while the robot moves on) is then not reported
-    as the state at the instant: the error it would add is the robot's speed times the delay (0.3 m/s × 0.1 s =
-    3 cm), not tracking error."""
-    later = reads[-1]
-    for earlier in reversed(reads):
-        if earlier[0] <= instant:
-            break
-        later = earlier
-    else:
-        return reads[0][1].copy()
-    (t0, s0), (t1, s1) = earlier, later
-    if t1 <= t0 or t1 <= instant:
-        return s1.copy() if t1 <= instant else s0.copy()
-    u = (instant - t0) / (t1 - t0)
-    return manifold.exp(s0, u * manifold.log(s0, s1))
-
-
 # --------------------------------------------------------------------------------------------------- options
 
 @dataclass(frozen=True)
@@ -179,12 +167,16 @@ class ControllerOptions:
     Attributes:
         mode: ``"waypoints"`` (robot's motion generator) or ``"impedance"`` (client-side Cartesian
             impedance); see the module docstring.
+        speed_limits: a :class:`skillseq.planning.timing.SpeedLimits` (default :data:`DEFAULT_SPEED_LIMITS`,
+            0.5 m/s and 1.0 rad/s) or None. A reference faster than these somewhere is followed more slowly
+            there, along the same samples (:func:`skillseq.planning.timing.time_scaling`: segment ``k`` takes
+            ``g_k·dt``; :mod:`skillseq.robots.timeline`); None follows every reference at its own pace.
         dynamics_factor: fraction (0, 1] of the robot's velocity/acceleration/jerk limits for the waypoint
-            motion. Keep it at 1: the reference itself sets the pace (and is checked against ``max_speed``);
-            a waypoint whose velocity the scaled limits cannot reach makes the motion generator fall far
-            behind (docs/real-robot.md has the measurement).
-        max_speed, max_angular_speed: m/s and rad/s; a reference moving the TCP faster anywhere is refused
-            before the robot moves.
+            motion. Keep it at 1: the reference (time-scaled to ``speed_limits``) sets the pace; a waypoint
+            whose velocity the scaled dynamics limits cannot reach makes the motion generator fall far behind
+            (docs/real-robot.md has the measurement).
+        max_speed, max_angular_speed: m/s and rad/s; a reference moving the TCP faster anywhere *after* time
+            scaling is refused before the robot moves (with ``speed_limits`` at or below them: never).
         move_dynamics_factor: fraction of the limits for :meth:`FrankyEnvironment.move_to` (point-to-point).
         waypoint_period: seconds between two waypoints (every ``round(period/dt)``-th reference sample and the
             last). The motion generator reaches each waypoint with the reference's velocity but zero
@@ -212,10 +204,14 @@ class ControllerOptions:
     max_start_jump: float = 0.05
     workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     timeout: float = 30.0
+    speed_limits: SpeedLimits | None = DEFAULT_SPEED_LIMITS
 
     def __post_init__(self) -> None:
         if self.mode not in CONTROLLERS:
             raise InvalidInput(f"ControllerOptions.mode: must be one of {CONTROLLERS}, got {self.mode!r}")
+        if self.speed_limits is not None and not isinstance(self.speed_limits, SpeedLimits):
+            raise InvalidInput(f"ControllerOptions.speed_limits: expected a skillseq.planning.timing.SpeedLimits or "
+                               f"None, got {type(self.speed_limits).__name__}")
         for name in ("dynamics_factor", "move_dynamics_factor"):
             if not 0 < getattr(self, name) <= 1:
                 raise InvalidInput(f"ControllerOptions.{name}: must be in (0, 1], got {getattr(self, name)!r}")
@@ -342,6 +338,12 @@ class FrankyEnvironment:
                 hand = franky.Gripper(hostname)
         return cls(robot, hand, pose_source, controller=controller, gripper_options=gripper_options, base_pose=base_pose)
 
+    @property
+    def speed_limits(self) -> SpeedLimits | None:
+        """``ControllerOptions.speed_limits``: references faster than these are followed more slowly (so
+        :func:`skillseq.execution.execute` does not warn about them)."""
+        return self.controller.speed_limits
+
     # -- observation ------------------------------------------------------------------------------------------
 
     def clock(self) -> float:
@@ -404,13 +406,16 @@ class FrankyEnvironment:
             returns), ``final_error`` its distance (m) to the last reference position (with ``until``: to sample
             ``n``), ``duration`` seconds of robot time, ``controller``, ``gripper`` (list of ``(sample, command,
             width, result)``; a command still running from the previous ``until`` call comes first, its sample
-            counted from this reference's start, so ≤ 0), ``dt``.
+            counted from this reference's start, so ≤ 0), ``dt``, ``durations`` ``(T−1,)`` the seconds given to
+            each segment, ``g_k·dt`` (``dt`` unless ``speed_limits`` slowed it; with ``until=n`` the first ``n``,
+            the last one the segment the robot is on when the call returns). The instants are those of the
+            time-scaled reference: sample ``k`` at ``dt·Σ_{j<k} g_j`` after sample 0.
         Raises:
             InvalidInput: malformed reference or ``until``, a start farther than ``max_start_jump`` from the TCP,
                 positions outside ``workspace``, openings outside ``[0, max_width]``.
             MotionError / GripperError: what the robot reported (reflexes, rejected commands, ...).
         """
-        poses, velocities, dt = self._checked_reference(reference)
+        poses, velocities, timeline = self._checked_reference(reference)
         if until is not None and (isinstance(until, (bool, np.bool_)) or not isinstance(until, (int, np.integer))
                                   or not 1 <= until <= len(poses)):
             raise InvalidInput(f"until: expected an integer in 1..{len(poses)} (samples of the reference), "
@@ -427,9 +432,10 @@ class FrankyEnvironment:
             self._gripper_target = None
         self._running = None
         if self.controller.mode == "waypoints":
-            measured, duration, future = self._track_waypoints(poses, velocities, dt, count, future, events, resume)
+            measured, duration, future = self._track_waypoints(poses, velocities, timeline, count, future, events,
+                                                               resume)
         else:
-            measured, duration, future = self._track_impedance(poses, velocities, dt, count, future, events)
+            measured, duration, future = self._track_impedance(poses, velocities, timeline, count, future, events)
         if count < len(poses):
             self._running = self.controller.mode
             if future is not None:
@@ -442,7 +448,8 @@ class FrankyEnvironment:
         info = {"errors": errors, "orientation_errors": manifold.orientation_angle(measured[:, :7], poses[:count, :7]),
                 "max_error": float(errors.max()), "final_robot": final,
                 "final_error": float(np.linalg.norm(final[:3] - poses[min(count, len(poses) - 1), :3])),
-                "duration": duration, "controller": self.controller.mode, "gripper": events, "dt": dt}
+                "duration": duration, "controller": self.controller.mode, "gripper": events, "dt": timeline.dt,
+                "durations": timeline.durations[:count]}
         return TrackResult(states=measured, info=info)
 
     def _end_running(self) -> None:
@@ -475,12 +482,13 @@ class FrankyEnvironment:
             self._gripper_result(future, "move_to")
         return self.robot_state()
 
-    def _checked_reference(self, reference: Reference) -> tuple[np.ndarray, np.ndarray, float]:
+    def _checked_reference(self, reference: Reference) -> tuple[np.ndarray, np.ndarray, Timeline]:
         poses = validation.robot_states(reference.states, "reference.states", ndim=2)
         dt = float(reference.dt)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInput(f"reference.dt: must be a positive number of seconds, got {reference.dt!r}")
-        velocities = reference_velocities(poses, dt)
+        timeline = Timeline.of(poses, dt, self.controller.speed_limits)
+        velocities = reference_velocities(poses, dt if timeline.uniform else timeline.durations)
         speed = np.linalg.norm(velocities[:, :3], axis=1)
         angular_speed = 2.0 * np.linalg.norm(velocities[:, 3:6], axis=1)
         for name, values, limit, unit in (("max_speed", speed, self.controller.max_speed, "m/s"),
@@ -488,8 +496,9 @@ class FrankyEnvironment:
                                            "rad/s")):
             if values.max() > limit:
                 index = int(np.argmax(values))
-                raise InvalidInput(f"reference.states[{index}]: moves at {values[index]:.3f} {unit}, faster than "
-                                   f"ControllerOptions.{name} = {limit:g} {unit}")
+                scaled = "" if self.controller.speed_limits is None else " after time scaling to speed_limits"
+                raise InvalidInput(f"reference.states[{index}]: moves at {values[index]:.3f} {unit}{scaled}, faster "
+                                   f"than ControllerOptions.{name} = {limit:g} {unit}")
         jump = float(np.linalg.norm(poses[0, :3] - self.tcp_pose()[:3]))
         if jump > self.controller.max_start_jump:
             raise InvalidInput(f"reference.states[0]: starts {jump * 100:.1f} cm from the TCP (limit "
@@ -497,7 +506,7 @@ class FrankyEnvironment:
         self._check_workspace(poses[:, :3], "reference.states")
         if self.gripper is not None:
             self._check_openings(poses[:, 7])
-        return poses, velocities, dt
+        return poses, velocities, timeline
 
     def _base_frame_poses(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World poses ``(T, 7+)`` in the robot's base frame O, with quaternion signs continuous from the one the
@@ -551,11 +560,14 @@ class FrankyEnvironment:
             if not _is_franky_exception(exc):
                 raise
 
-    def _track_waypoints(self, poses: np.ndarray, velocities: np.ndarray, dt: float, count: int, future: Any,
-                         events: list, resume: tuple | None = None) -> tuple[np.ndarray, float, Any]:
+    def _track_waypoints(self, poses: np.ndarray, velocities: np.ndarray, timeline: Timeline, count: int,
+                         future: Any, events: list, resume: tuple | None = None) -> tuple[np.ndarray, float, Any]:
         """One waypoint motion through the whole reference; the first ``count`` instants are measured, and
         with ``count < T`` the motion is left running (returns the measured states, the robot time and the
         running gripper command).
+
+        Waypoint ``k`` is reached ``timeline.instant(k)`` after the start: its minimum time is the difference of
+        the whole milliseconds of the instants, so the rounding does not add up along a long reference.
 
         ``resume``: what the previous ``track(until=...)`` left, ``(due, read, end)``: the robot time its sample
         ``until`` (this reference's first) was due, its last timed read, and when its motion ends. While that
@@ -572,21 +584,24 @@ class FrankyEnvironment:
             start, reads = resume[0], [resume[1], now]
         late = now[0] - start
         waypoints = []
-        stride = max(1, int(round(self.controller.waypoint_period / dt)))
+        stride = max(1, int(round(self.controller.waypoint_period / timeline.dt)))
         previous = 0
         for k in [*range(stride, len(poses) - 1, stride), len(poses) - 1]:
             linear, angular = twist_from_tangent(poses[k], velocities[k])
             state = franky.CartesianState(franky.RobotPose(affine_from_pose(local[k])),
                                           franky.RobotVelocity(franky.Twist(rotation @ linear, rotation @ angular)))
-            seconds = (k - previous) * dt - (late if previous == 0 else 0.0)
-            minimum_time = franky.Duration(max(1, int(round(seconds * 1000))))
+            if previous == 0:
+                milliseconds = round((timeline.instant(k) - late) * 1000)
+            else:
+                milliseconds = round(timeline.instant(k) * 1000) - round(timeline.instant(previous) * 1000)
+            minimum_time = franky.Duration(max(1, int(milliseconds)))
             waypoints.append(franky.CartesianWaypoint(state, minimum_time=minimum_time))
             previous = k
         measured = np.empty((count, poses.shape[1]))
         measured[0] = now[1]
         if not waypoints:
             return measured, 0.0, future
-        deadline = time.perf_counter() + max(-late, 0.0) + (count - 1) * dt + self.controller.timeout
+        deadline = time.perf_counter() + max(-late, 0.0) + timeline.instant(count - 1) + self.controller.timeout
         with _robot_errors("track (CartesianWaypointMotion)"):
             self.robot.move(franky.CartesianWaypointMotion(waypoints,
                                                            relative_dynamics_factor=self.controller.dynamics_factor),
@@ -594,12 +609,13 @@ class FrankyEnvironment:
             if late < 0:                    # called before sample 0 was due: the robot is still on its way to it
                 self._wait_until(start, deadline)
                 reads.append(self._timed_state())
-            measured[0] = _state_at(reads, start)
+            measured[0] = state_at(reads, start)
             future = self._follow_gripper(poses, 0, future, events)
             for k in range(1, count):
-                self._wait_until(start + k * dt, deadline)
+                due = start + timeline.instant(k)
+                self._wait_until(due, deadline)
                 reads.append(self._timed_state())
-                measured[k] = _state_at(reads, start + k * dt)
+                measured[k] = state_at(reads, due)
                 future = self._follow_gripper(poses, k, future, events)
                 self.robot.poll_motion()     # raises the motion's error (reflex, rejection) as soon as it happens
             while count == len(poses) and not self.robot.join_motion(0.05):
@@ -608,13 +624,14 @@ class FrankyEnvironment:
                     raise MotionError(f"track: the waypoint motion did not finish {self.controller.timeout:g} s after "
                                       f"the reference's end")
         if count < len(poses):
-            self._resume = (start + count * dt, reads[-1], start + (len(poses) - 1) * dt)
+            self._resume = (start + timeline.instant(count), reads[-1], start + timeline.instant(len(poses) - 1))
         return measured, self.clock() - start, future
 
-    def _track_impedance(self, poses: np.ndarray, velocities: np.ndarray, dt: float, count: int, future: Any,
-                         events: list) -> tuple[np.ndarray, float, Any]:
+    def _track_impedance(self, poses: np.ndarray, velocities: np.ndarray, timeline: Timeline, count: int,
+                         future: Any, events: list) -> tuple[np.ndarray, float, Any]:
         """Stream the reference to an impedance tracking motion; the first ``count`` instants are measured, and
-        with ``count < T`` the motion is left running with sample ``count`` as its target."""
+        with ``count < T`` the motion is left running with sample ``count`` as its target. The target at robot
+        time ``t`` after the start is the reference at the fractional sample ``timeline.sample(t)``."""
         franky = import_franky()
         local, rotation = self._base_frame_poses(poses)
 
@@ -636,7 +653,7 @@ class FrankyEnvironment:
         reads = [self._timed_state()]
         measured[0] = reads[0][1]
         whole = count == len(poses)
-        end = (count - 1) * dt + (self.controller.settle if whole else 0.0)
+        end = timeline.instant(count - 1) + (self.controller.settle if whole else 0.0)
         deadline = time.perf_counter() + end + self.controller.timeout
         with _robot_errors("track (CartesianImpedanceTrackingMotion)"):
             motion.set_reference(reference_at(0.0))
@@ -647,8 +664,8 @@ class FrankyEnvironment:
             while True:
                 reads.append(self._timed_state())
                 elapsed = reads[-1][0] - start
-                while k < count and elapsed >= k * dt:
-                    measured[k] = _state_at(reads, start + k * dt)
+                while k < count and elapsed >= timeline.instant(k):
+                    measured[k] = state_at(reads, start + timeline.instant(k))
                     future = self._follow_gripper(poses, k, future, events)
                     k += 1
                 if elapsed >= end:
@@ -656,7 +673,7 @@ class FrankyEnvironment:
                 if time.perf_counter() > deadline:
                     self._abort()
                     raise MotionError("track: the robot clock stopped advancing during impedance tracking")
-                motion.set_reference(reference_at(elapsed / dt))
+                motion.set_reference(reference_at(timeline.sample(elapsed)))
                 self.robot.poll_motion()
                 time.sleep(0.001)
             if whole:
