@@ -143,12 +143,15 @@ class SimEnvironment:
     @classmethod
     def from_state(cls, state: State, objects: Sequence[CellObject] = (), seed: int = 0,
                    noise: PerceptionNoise = PerceptionNoise(), hook: StepHook | None = None,
-                   move_duration: float = 2.0) -> SimEnvironment:
+                   move_duration: float = 2.0, fusion: Fusion = Fusion(), centring: Centring | None = None,
+                   release_skills: tuple[str, ...] = (),
+                   speed_limits: SpeedLimits | None = REFERENCE_SPEED_LIMITS) -> SimEnvironment:
         """The cell set up in ``state``: the cap and the peg where ``state.objects`` puts them (where ``seed``
         draws them otherwise), every other object of the state added as a bare frame unless ``objects``
         describes it (the objects' poses are taken from the state), and the robot brought to ``state.robot``
         by the controller (a minimum-jerk move of ``move_duration`` s from the home posture; the gripper
-        opening is the state's).
+        opening is the state's). ``fusion``, ``centring``, ``release_skills`` and ``speed_limits`` as in
+        :class:`SimEnvironment`.
 
         Raises:
             SimError: an object of ``objects`` absent from the state, or a robot state the controller cannot
@@ -172,7 +175,8 @@ class SimEnvironment:
         if "peg" in state.objects:
             initial.peg_pose = np.array(state.objects["peg"], dtype=float)
         initial.gripper_width = float(np.clip(state.robot[7], 0.0, GRIPPER_OPEN))
-        env = cls(seed=seed, initial=initial, noise=noise, hook=hook, objects=placed)
+        env = cls(seed=seed, initial=initial, noise=noise, hook=hook, objects=placed, fusion=fusion, centring=centring,
+                  release_skills=release_skills, speed_limits=speed_limits)
         env.move_to(state.robot, move_duration)
         return env
 
