@@ -302,3 +302,15 @@ def test_velocity_task_files_round_trip_and_older_task_files_load(tmp_path):
     archive.write_archive(tmp_path / "wrong.task", "task", 2, wrong, stripped)
     with pytest.raises(InvalidModelFile, match="composed model has velocity features"):
         ss.Task.load(tmp_path / "wrong.task")
+
+
+def test_the_exported_reference_of_a_velocity_task_tracks_its_plans_velocity_targets():
+    """`skillseq plan`'s reference (export.plan_reference): the LQT through the plan's bundle Gaussians."""
+    from skillseq.export import plan_reference
+
+    plan = task().plan(situation())
+    reference = plan_reference(task(), plan)
+    expected = lqt.track(plan.means, plan.joint_covariances, plan.state.robot, dt=DT, velocity_means=plan.velocity_means)
+    np.testing.assert_array_equal(reference.states, expected.states)
+    residual = velocity_residuals(reference, plan.means, plan.velocity_means, plan.joint_covariances)
+    assert np.median(residual) < 1.0
