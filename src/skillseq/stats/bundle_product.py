@@ -17,6 +17,16 @@ with its multi-start) and v*(that point), then runs Gauss–Newton on ``(x ⊗ E
 Armijo line search until ``‖∇J‖ ≤ tol`` or J cannot be lowered. The velocities of the factors are compared
 in body coordinates without transport **[decision]**: a frame acts on them by the constant ``A_X``, so the
 product commutes with a common frame action exactly.
+
+**On a cut locus.** Where the start lies half a turn from a factor's orientation (the pose product's
+mode can lie there: :mod:`skillseq.stats.product_cut`), J jumps across, and Gauss–Newton cannot move: its
+step crosses the jump. There the search continues along that cut, from both sides of the jump: factor
+c's S³ error held at a branch ``±(π/2) n``, the orientation moved by ``δ ⊥ n`` only (which keeps it on
+the cut) and the rest as before, by Newton ``Δ = −Q H⁻¹ Qᵀ g`` (Q a basis of the allowed directions, H
+the Gauss–Newton matrix with its two orientation columns by central differences of the gradient along the
+cut, Gauss–Newton where that is not positive definite) with the same line search, until the gradient
+along the cut is within tol; the lower result is returned ``1e-10`` S³-rad onto its side (``on_cut``),
+if J there is below the start's.
 """
 
 from __future__ import annotations
@@ -25,22 +35,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skillseq.geometry import manifold
-from skillseq.geometry.manifold import TANGENT_ORIENTATION
+from skillseq.geometry import manifold, quaternion
+from skillseq.geometry.manifold import ORIENTATION, TANGENT_ORIENTATION
+from skillseq.stats import product_cut
 
 DIM = 7
 _ARMIJO = 1e-4
 _MAX_HALVINGS = 30
+_CURVATURE_STEP = 1e-5
 
 
 @dataclass(frozen=True)
 class BundleProductReport:
     """How the search ended, per product ``(K,)``: ``objective`` J, ``gradient_norm`` ‖∇J‖ (tangent
-    coordinates at the mode and velocity), ``iterations`` Gauss–Newton steps taken."""
+    coordinates at the mode and velocity; on a cut locus along the cut), ``iterations`` Gauss–Newton
+    steps taken, ``on_cut`` whether the mode lies next to a jump of J on a factor's cut locus."""
 
     objective: np.ndarray
     gradient_norm: np.ndarray
     iterations: np.ndarray
+    on_cut: np.ndarray
 
 
 def bundle_product(means: np.ndarray, velocity_means: np.ndarray, precisions: np.ndarray, mask: np.ndarray,
@@ -95,11 +109,118 @@ def bundle_product(means: np.ndarray, velocity_means: np.ndarray, precisions: np
                                                                velocity_means[rows], precisions[rows])
         # Stop where the gradient is small or where no step lowers J any more (floating-point floor).
         active[rows] = accepted & (np.linalg.norm(gradient[rows], axis=-1) > tol)
+    on_cut = np.zeros(n_products, dtype=bool)
+    along = np.full(n_products, np.nan)
+    errors = np.linalg.norm(manifold.log(means, point[:, None, :])[..., TANGENT_ORIENTATION], axis=-1)
+    stuck = (np.linalg.norm(gradient, axis=-1) > tol) & ((errors > product_cut.HALF_TURN - 1e-8)
+                                                         & precisions.any(axis=(-1, -2))).any(axis=1)
+    for k in np.flatnonzero(stuck):
+        cut = int(np.argmax(np.where(precisions[k].any(axis=(-1, -2)), errors[k], -1.0)))
+        best = objective[k]
+        for branch in (1.0, -1.0):          # both sides of the jump: q and −q are the same orientation
+            start = point[k].copy()
+            start[ORIENTATION] *= branch
+            moved, moved_velocity, norm, steps = _along_cut(start, velocity[k], means[k], velocity_means[k],
+                                                            precisions[k], cut, max_iterations, tol)
+            value = _objective(moved[None], moved_velocity[None], means[k:k + 1], velocity_means[k:k + 1],
+                               precisions[k:k + 1])[0]
+            # Kept only where J at the returned point is lower (where two cuts meet it need not be).
+            if value < best:
+                best, point[k], velocity[k], along[k], on_cut[k] = value, moved, moved_velocity, norm, True
+                iterations[k] += steps
+    objective, gradient, normal = _terms(point, velocity, means, velocity_means, precisions)
     inverse = np.linalg.inv(normal)
     covariance = 0.5 * (inverse + np.swapaxes(inverse, -1, -2))
-    report = BundleProductReport(objective=objective, gradient_norm=2.0 * np.linalg.norm(gradient, axis=-1),
-                                 iterations=iterations)
+    gradient_norm = np.where(on_cut, along, 2.0 * np.linalg.norm(gradient, axis=-1))
+    report = BundleProductReport(objective=objective, gradient_norm=gradient_norm, iterations=iterations,
+                                 on_cut=on_cut)
     return point, velocity, covariance, report
+
+
+def _along_cut(point, velocity, means, velocity_means, precisions, cut, max_iterations, tol):
+    """Projected Gauss–Newton along factor ``cut``'s cut locus from ``(point (8,), velocity (7,))`` (module
+    docstring); returns the point moved 1e-10 S³-rad onto the lower side, the velocity, ‖∇J‖ along the
+    cut and the steps taken."""
+    factor = means[cut, ORIENTATION]
+    # Onto the cut on the side (the branch) of the start's quaternion sign.
+    relative = quaternion.multiply(quaternion.conjugate(factor), point[ORIENTATION])
+    relative[0] = 0.0
+    x = np.concatenate([point[:3], quaternion.multiply(factor, relative / np.linalg.norm(relative)), point[7:]])
+
+    def _moved(x, step):
+        """``Exp_x(step)`` (step ⊥ n in its S³ block) kept on the cut exactly, on the same branch."""
+        moved = manifold.exp(x, step)
+        moved[ORIENTATION] = product_cut.moved_on_cut(x[None, ORIENTATION], step[None, TANGENT_ORIENTATION],
+                                                      factor[None])[0]
+        return moved
+
+    def terms(x, v):
+        residuals = _residuals(x[None], v[None], means[None], velocity_means[None])[0]          # (P, 14)
+        relative = quaternion.multiply(quaternion.conjugate(factor), x[ORIENTATION])
+        n = relative[1:] / np.linalg.norm(relative[1:])
+        residuals[cut, TANGENT_ORIENTATION] = product_cut.HALF_TURN * n
+        jacobian = np.broadcast_to(np.eye(2 * DIM), residuals.shape + (2 * DIM,)).copy()
+        jacobian[:, TANGENT_ORIENTATION, TANGENT_ORIENTATION] = manifold.quat_log_jacobian(
+            residuals[:, TANGENT_ORIENTATION])
+        weighted = (precisions @ residuals[..., None])[..., 0]
+        transposed = np.swapaxes(jacobian, -1, -2)
+        basis = np.zeros((2 * DIM, 2 * DIM - 1))      # position, two directions along the cut, the rest
+        basis[0:3, 0:3] = np.eye(3)
+        basis[TANGENT_ORIENTATION, 3:5] = product_cut.tangent_basis(n[None])[0]
+        basis[6:, 5:] = np.eye(2 * DIM - 6)
+        full = (transposed @ weighted[..., None]).sum(axis=0)[:, 0]
+        normal = basis.T @ (transposed @ precisions @ jacobian).sum(axis=0) @ basis
+        return np.sum(residuals * weighted), basis.T @ full, normal, basis, n, full
+
+    def hessian(x, v, normal, basis):
+        """Gauss–Newton matrix with its two orientation columns (and rows) by central differences of the
+        gradient along the cut (the curvature of Log and of the cut itself; the rest is linear)."""
+        columns = []
+        for k in (3, 4):
+            pair = []
+            for sign in (1.0, -1.0):
+                step = sign * _CURVATURE_STEP * basis[:DIM, k]
+                moved = _moved(x, step)
+                full = terms(moved, v)[5].copy()
+                full[TANGENT_ORIENTATION] = manifold.quat_exp_jacobian(step[TANGENT_ORIENTATION]).T @ full[TANGENT_ORIENTATION]
+                pair.append(basis.T @ full)
+            columns.append((pair[0] - pair[1]) / (2 * _CURVATURE_STEP))
+        matrix = normal.copy()
+        matrix[:, 3:5] = np.column_stack(columns)
+        matrix[3:5, :] = matrix[:, 3:5].T
+        matrix[3:5, 3:5] = 0.5 * (matrix[3:5, 3:5] + matrix[3:5, 3:5].T)
+        return matrix if np.linalg.eigvalsh(matrix)[0] > 0 else normal
+
+    v = velocity.copy()
+    objective, gradient, normal, basis, n, _ = terms(x, v)
+    steps = 0
+    for _ in range(max_iterations):
+        if np.linalg.norm(gradient) <= tol:
+            break
+        matrix = hessian(x, v, normal, basis)
+        step = basis @ -np.linalg.solve(matrix, gradient)
+        slope = -gradient @ np.linalg.solve(matrix, gradient)
+        # Within J's rounding a line search sees noise: there the full step if it lowers the gradient.
+        fine = -slope <= 64 * np.finfo(float).eps * (objective + np.abs(x).max() * np.abs(gradient).max())
+        scale, moved = 1.0, False
+        for _ in range(_MAX_HALVINGS):
+            trial = _moved(x, scale * step[:DIM])
+            trial_velocity = v + scale * step[DIM:]
+            value = terms(trial, trial_velocity)
+            if (np.linalg.norm(value[1]) < np.linalg.norm(gradient) if fine
+                    else value[0] <= objective + _ARMIJO * scale * slope):
+                x, v, moved = trial, trial_velocity, True
+                objective, gradient, normal, basis, n, _ = value
+                break
+            if fine:
+                break
+            scale *= 0.5
+        if not moved:
+            break
+        steps += 1
+    tangent = np.zeros(DIM)
+    tangent[TANGENT_ORIENTATION] = -n
+    return manifold.exp(x, 1e-10 * tangent), v, 2.0 * np.linalg.norm(gradient), steps
 
 
 def _residuals(point, velocity, means, velocity_means):

@@ -162,7 +162,7 @@ def _terms(orientation: np.ndarray, problem: _Problem) -> _Terms:
     return _Terms(point, objective, gradient, direction, pull)
 
 
-def _basis(direction: np.ndarray) -> np.ndarray:
+def tangent_basis(direction: np.ndarray) -> np.ndarray:
     """``(R, 3, 2)`` orthonormal bases of the planes ⊥ n."""
     axis = np.eye(3)[np.argmin(np.abs(direction), axis=-1)]
     first = np.cross(direction, axis)
@@ -170,7 +170,7 @@ def _basis(direction: np.ndarray) -> np.ndarray:
     return np.stack([first, np.cross(direction, first)], axis=-1)
 
 
-def _moved(orientation: np.ndarray, step: np.ndarray, factor_orientation: np.ndarray) -> np.ndarray:
+def moved_on_cut(orientation: np.ndarray, step: np.ndarray, factor_orientation: np.ndarray) -> np.ndarray:
     """``q ⊗ Exp(step)`` put back onto the cut exactly (against rounding; the step is ⊥ n)."""
     moved = quaternion.normalize(quaternion.multiply(orientation, manifold.quat_exp(step)))
     relative = quaternion.multiply(quaternion.conjugate(factor_orientation), moved)
@@ -244,7 +244,7 @@ def _newton(orientation: np.ndarray, problem: _Problem, max_iterations: int, tol
         if rows.size == 0:
             break
         here = _subset(terms, rows)
-        basis = _basis(here.direction)
+        basis = tangent_basis(here.direction)
         gradient = _reduced_gradient(here, basis)
         gradient_norm[rows] = np.linalg.norm(gradient, axis=-1)
         done = gradient_norm[rows] <= tolerance
@@ -272,7 +272,7 @@ def _newton(orientation: np.ndarray, problem: _Problem, max_iterations: int, tol
         iterations[rows] += 1
         converged[rows[~found & (-slope <= rounding)]] = True          # stationary to floating-point precision
         active[rows[~found]] = False
-    basis = _basis(terms.direction)
+    basis = tangent_basis(terms.direction)
     gradient_norm = np.linalg.norm(_reduced_gradient(terms, basis), axis=-1)
     converged |= gradient_norm <= tolerance
     inward = -np.einsum("rk,rk->r", terms.direction, terms.gradient)
@@ -284,9 +284,9 @@ def _line_search(here: _Terms, tangent, slope, rounding, gradient_norm, problem:
     ``q ⊗ Exp(α tangent)``, α = 1, ½, … (the rows the full step fails try the others in one batch; without
     a sufficient decrease any decrease). Where the predicted decrease ``−slope`` is within J's ``rounding``
     a line search sees noise: there the full step is taken only if it lowers ‖∇ψ‖."""
-    trials = _terms(_moved(here.point[:, ORIENTATION], tangent, problem.factor), problem)
+    trials = _terms(moved_on_cut(here.point[:, ORIENTATION], tangent, problem.factor), problem)
     fine = -slope <= rounding
-    lower = np.linalg.norm(_reduced_gradient(trials, _basis(trials.direction)), axis=-1) < gradient_norm
+    lower = np.linalg.norm(_reduced_gradient(trials, tangent_basis(trials.direction)), axis=-1) < gradient_norm
     found = np.where(fine, lower & (trials.objective <= here.objective + rounding),
                      trials.objective <= here.objective + _ARMIJO * slope)
     rows = np.flatnonzero(~found & ~fine)
@@ -295,7 +295,7 @@ def _line_search(here: _Terms, tangent, slope, rounding, gradient_norm, problem:
         count = len(scales)
         expanded = np.repeat(rows, count)
         part = problem.take(expanded)
-        halved = _terms(_moved(here.point[expanded, ORIENTATION],
+        halved = _terms(moved_on_cut(here.point[expanded, ORIENTATION],
                                (scales[None, :, None] * tangent[rows, None]).reshape(-1, 3), part.factor), part)
         values = halved.objective.reshape(len(rows), count)
         sufficient = values <= here.objective[rows, None] + _ARMIJO * scales[None] * slope[rows, None]
@@ -319,7 +319,7 @@ def _hessian(here: _Terms, basis: np.ndarray, problem: _Problem) -> np.ndarray:
     steps = np.swapaxes(steps, 1, 2).reshape(-1, 3)                                           # (R·4, 3)
     expanded = np.repeat(np.arange(n_rows), 4)
     part = problem.take(expanded)
-    terms = _terms(_moved(here.point[expanded, ORIENTATION], steps, part.factor), part)
+    terms = _terms(moved_on_cut(here.point[expanded, ORIENTATION], steps, part.factor), part)
     gradient = _reduced_gradient(terms, basis[expanded], steps).reshape(n_rows, 4, 2)
     hessian = np.swapaxes(gradient[:, :2] - gradient[:, 2:], 1, 2) / (2 * _STEP)
     return 0.5 * (hessian + np.swapaxes(hessian, 1, 2))

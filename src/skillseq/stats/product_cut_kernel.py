@@ -16,14 +16,10 @@ import numpy as np
 from numba import njit
 
 from skillseq.geometry.manifold_kernel import relative_log
+from skillseq.stats.product_cut import _ARMIJO, _LONGEST, _MAX_HALVINGS, _ROUNDING, _STEEPEST, _STEP
+from skillseq.stats.product_cut import HALF_TURN as _HALF_TURN
 from skillseq.stats.product_kernel import _exp_jacobian, _log_jacobian, _quat_multiply
 
-_HALF_TURN = math.pi / 2
-_STEP = 1e-5
-_ARMIJO = 1e-4
-_MAX_HALVINGS = 30
-_STEEPEST = 0.1
-_LONGEST = math.pi / 4
 _EPS = 2.220446049250313e-16
 
 
@@ -196,7 +192,7 @@ def _run(start, means, precisions, c, inverse, constant, cross, max_iterations, 
         size = 0.0
         for a in range(n):
             size = max(size, abs(point[a]))
-        rounding = 64.0 * _EPS * (objective + pull * (1.0 + size))
+        rounding = _ROUNDING * _EPS * (objective + pull * (1.0 + size))
         fine = -slope <= rounding
         iterations += 1
         found = False
