@@ -246,7 +246,7 @@ def _cut_searched(mean, covariance, report, means, covariances, precisions, mask
     product_of_row, cut = np.nonzero(candidate)
     found = product_cut.cut_minima(means[product_of_row], precisions[product_of_row], cut,
                                    mean[product_of_row, ORIENTATION], int(options.max_iterations),
-                                   float(options.gradient_tolerance), compiled)
+                                   float(options.gradient_tolerance), compiled, report.objective[product_of_row])
     order = np.lexsort((cut, found.objective, product_of_row))              # ties (measure zero): lower slot
     first = np.r_[True, product_of_row[order][1:] != product_of_row[order][:-1]]
     chosen = order[first]

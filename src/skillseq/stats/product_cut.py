@@ -45,7 +45,9 @@ _STEEPEST = 0.1
 """Length (S³-rad) of a steepest-descent step where ψ's Hessian is not positive definite."""
 _LONGEST = np.pi / 4
 _ROUNDING = 64
-_STARTS = 4
+_STARTS = 2
+_HOPELESS_STEP = 1e-2
+"""Newton step (S³-rad) below which a run whose model's minimum is above the J to beat stops."""
 """Grid directions (the lowest ψ) each cut's search starts from, besides the given points."""
 
 
@@ -196,16 +198,24 @@ class CutMinima:
 
 
 def cut_minima(means: np.ndarray, precisions: np.ndarray, cut: np.ndarray, extra: np.ndarray,
-               max_iterations: int, tolerance: float, compiled: bool = True) -> CutMinima:
+               max_iterations: int, tolerance: float, compiled: bool = True,
+               ceiling: np.ndarray | None = None) -> CutMinima:
     """The lowest ``F_c`` found for each row: factors ``(R, P, n)``, precisions ``(R, P, d, d)`` (zero for
     padding), the cut factor's slot ``cut (R,)`` and one given orientation ``extra (R, 4)`` per row (moved
     onto the cut on its side) started from besides the grid (module docstring); by the compiled kernel
-    (:mod:`skillseq.stats.product_cut_kernel`) or, ``compiled=False``, in plain numpy, all runs batched."""
+    (:mod:`skillseq.stats.product_cut_kernel`) or, ``compiled=False``, in plain numpy, all runs batched.
+
+    ``ceiling (R,)`` (default inf), the J to beat: a run stops once it is close to a minimum above it
+    (a positive definite Hessian, a Newton step shorter than ``_HOPELESS_STEP`` and its model's minimum
+    ``F_c + ½ gᵀΔ`` above the ceiling); such a run's F_c is above the ceiling.
+    """
+    ceiling = np.full(len(cut), np.inf) if ceiling is None else np.asarray(ceiling, dtype=float)
     if compiled:
         from skillseq.stats import product_cut_kernel
         return CutMinima(*product_cut_kernel.cut_minima(
             np.ascontiguousarray(means), np.ascontiguousarray(precisions), np.ascontiguousarray(cut),
-            np.ascontiguousarray(extra), CUT_DIRECTIONS, _STARTS, int(max_iterations), float(tolerance)))
+            np.ascontiguousarray(extra), CUT_DIRECTIONS, _STARTS, int(max_iterations), float(tolerance),
+            np.ascontiguousarray(ceiling)))
     n_rows = len(cut)
     problem = _Problem.of(means, precisions, cut)
     count = len(CUT_DIRECTIONS)
@@ -217,7 +227,7 @@ def cut_minima(means: np.ndarray, precisions: np.ndarray, cut: np.ndarray, extra
                              on_cut(problem.factor, extra)[0][:, None]], axis=1)              # (R, S + 1, 4)
     per_row = starts.shape[1]
     found = _newton(starts.reshape(-1, 4), problem.take(np.repeat(np.arange(n_rows), per_row)), max_iterations,
-                    tolerance)
+                    tolerance, np.repeat(ceiling, per_row))
     chosen = np.argmin(found.objective.reshape(n_rows, per_row), axis=1) + per_row * np.arange(n_rows)
     return CutMinima(**{name: getattr(found, name)[chosen] for name in CutMinima.__dataclass_fields__})
 
@@ -230,7 +240,8 @@ def _reduced_gradient(terms: _Terms, basis: np.ndarray, step: np.ndarray | None 
     return np.einsum("rka,rk->ra", basis, gradient)
 
 
-def _newton(orientation: np.ndarray, problem: _Problem, max_iterations: int, tolerance: float) -> CutMinima:
+def _newton(orientation: np.ndarray, problem: _Problem, max_iterations: int, tolerance: float,
+            ceiling: np.ndarray) -> CutMinima:
     """Newton on ψ from every orientation ``(R, 4)`` on its cut (module docstring)."""
     n_rows = len(orientation)
     terms = _terms(orientation, problem)
@@ -264,6 +275,12 @@ def _newton(orientation: np.ndarray, problem: _Problem, max_iterations: int, tol
         length = np.linalg.norm(step, axis=-1, keepdims=True)
         step *= np.minimum(1.0, _LONGEST / np.maximum(length, 1e-300))
         slope = np.einsum("ra,ra->r", gradient, step)
+        hopeless = definite & (length[:, 0] < _HOPELESS_STEP) & (here.objective + 0.5 * slope > ceiling[rows])
+        active[rows[hopeless]] = False                       # near a minimum above the J to beat
+        going = np.flatnonzero(~hopeless)
+        rows, here, basis, gradient, step, slope = (rows[going], _subset(here, going), basis[going], gradient[going],
+                                                    step[going], slope[going])
+        part = part.take(going)
         rounding = _ROUNDING * eps * (here.objective + here.pull * (1.0 + np.abs(here.point).max(axis=-1)))
         tangent = np.einsum("rka,ra->rk", basis, step)                                          # (R, 3)
         trials, found = _line_search(here, tangent, slope, rounding, gradient_norm[rows], part)

@@ -2,7 +2,7 @@
 reference and the maths) compiled with numba, one row (a product and a cut factor) at a time.
 
     point, objective, gradient_norm, direction, inward_slope, iterations, converged = \\
-        cut_minima(means, precisions, cut, extra, directions, n_starts, max_iterations, tolerance)
+        cut_minima(means, precisions, cut, extra, directions, n_starts, max_iterations, tolerance, ceiling)
 
 The same grid, starts, Newton iteration and line search as the reference, per row and per start, so that
 each run stops on its own instead of paying numpy's per-call overhead until the slowest has converged.
@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from skillseq.geometry.manifold_kernel import relative_log
-from skillseq.stats.product_cut import _ARMIJO, _LONGEST, _MAX_HALVINGS, _ROUNDING, _STEEPEST, _STEP
+from skillseq.stats.product_cut import _ARMIJO, _HOPELESS_STEP, _LONGEST, _MAX_HALVINGS, _ROUNDING, _STEEPEST, _STEP
 from skillseq.stats.product_cut import HALF_TURN as _HALF_TURN
 from skillseq.stats.product_kernel import _exp_jacobian, _log_jacobian, _quat_multiply
 
@@ -136,7 +136,7 @@ def _reduced(gradient, basis, step, out, jacobian, moved):
 
 
 @njit(cache=True)
-def _run(start, means, precisions, c, inverse, constant, cross, max_iterations, tolerance):
+def _run(start, means, precisions, c, inverse, constant, cross, max_iterations, tolerance, ceiling):
     """Newton on ψ from the orientation ``start`` on factor c's cut (the reference's ``_newton``, one row)."""
     count, d = precisions.shape[0], precisions.shape[1]
     n = means.shape[1]
@@ -189,6 +189,9 @@ def _run(start, means, precisions, c, inverse, constant, cross, max_iterations, 
         if length > _LONGEST:
             step *= _LONGEST / length
         slope = reduced[0] * step[0] + reduced[1] * step[1]
+        if (hessian[0, 0] > 0.0 and determinant > 0.0 and length < _HOPELESS_STEP
+                and objective + 0.5 * slope > ceiling):
+            break                              # near a minimum above the J to beat
         size = 0.0
         for a in range(n):
             size = max(size, abs(point[a]))
@@ -236,10 +239,11 @@ def _run(start, means, precisions, c, inverse, constant, cross, max_iterations, 
 
 
 @njit(cache=True)
-def cut_minima(means, precisions, cut, extra, directions, n_starts, max_iterations, tolerance):
+def cut_minima(means, precisions, cut, extra, directions, n_starts, max_iterations, tolerance, ceiling):
     """Per row (factors ``means (R, P, n)``, ``precisions (R, P, d, d)``, cut slot ``cut (R,)``, a given
     orientation ``extra (R, 4)``): the lowest F_c of the runs from the best ``n_starts`` of the grid
-    ``directions (G, 3)`` and from ``extra`` moved onto the cut (see the reference ``cut_minima``)."""
+    ``directions (G, 3)`` and from ``extra`` moved onto the cut, each stopped near a minimum above
+    ``ceiling[r]`` (see the reference ``cut_minima``)."""
     n_rows, count, n = means.shape
     d = precisions.shape[2]
     m = d - 3
@@ -294,7 +298,7 @@ def cut_minima(means, precisions, cut, extra, directions, n_starts, max_iteratio
                     pure[1 + a] = sign * relative[1 + a] / length if length > 1e-12 else directions[0, a]
             _quat_multiply(factor, pure, q)
             x, value, norm, n_dir, inward, iterations, converged = _run(
-                q, means[r], precisions[r], c, inverse, constant, cross, max_iterations, tolerance)
+                q, means[r], precisions[r], c, inverse, constant, cross, max_iterations, tolerance, ceiling[r])
             if value < best:
                 best = value
                 point_out[r], objective_out[r], gradient_out[r] = x, value, norm
