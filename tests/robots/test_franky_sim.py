@@ -19,7 +19,7 @@ pytest.importorskip("franky_sim", reason="franky-sim is not installed (the frank
 
 from skillseq import cli  # noqa: E402
 from skillseq.demonstration import load_demonstrations  # noqa: E402
-from skillseq.errors import InvalidInput  # noqa: E402
+from skillseq.errors import InvalidInput, MotionError  # noqa: E402
 from skillseq.execution import Reference, ReplanOptions, execute  # noqa: E402
 from skillseq.geometry import frames, manifold, quaternion  # noqa: E402
 from skillseq.robots.franky import FrankyEnvironment, ControllerOptions  # noqa: E402
@@ -238,4 +238,42 @@ def test_gripper_follows_the_reference_opening_and_refuses_impossible_widths(cel
     poses[:, 7] = 0.2
     with pytest.raises(InvalidInput, match=r"gripper opening 0\.2000 m outside"):
         env.track(Reference(states=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="bad", position=0))
+    env.move_to(home)
+
+
+@pytest.mark.parametrize("mode", ["waypoints", "impedance"])
+def test_a_reference_too_fast_for_the_speed_limits_is_followed_slower_on_the_robot(cell, mode):
+    """A 6 cm reach with a 60° turn about the vertical in 0.2 s (peaks 0.56 m/s, 9.8 rad/s: four times the Panda's
+    2.5 rad/s) is followed within the default speed limits (0.5 m/s, 1.0 rad/s): it takes the time-scaled
+    Δt·Σg_k of the robot's clock (≥ π/3 s at 1 rad/s), its states are measured at the scaled instants, and it
+    ends where the reference ends."""
+    server, env, targets, home = cell
+    env.move_to(home)
+    goal = home.copy()
+    goal[:3] += [0.0, 0.06, 0.0]
+    goal[3:7] = quaternion.multiply(np.array([np.cos(np.pi / 6), 0.0, 0.0, np.sin(np.pi / 6)]), home[3:7])
+    n = 11
+    u = np.array([smoothstep(k / (n - 1)) for k in range(n)])
+    poses = manifold.exp(home, u[:, None] * manifold.log(home, goal))
+    options = ControllerOptions(mode=mode, settle=0.5)
+    robot = FrankyEnvironment(env.robot, env.gripper, targets, controller=options)
+    result = robot.track(Reference(states=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="turn", position=0))
+    durations = result.info["durations"]
+    assert durations.shape == (n - 1,) and durations.sum() >= np.pi / 3 - 1e-9
+    lasted = result.info["duration"] - (options.settle if mode == "impedance" else 0.0)
+    assert durations.sum() - 0.01 <= lasted <= durations.sum() + 0.3
+    assert result.states.shape == (n, 8)
+    assert result.info["max_error"] < (0.005 if mode == "waypoints" else 0.02)
+    assert manifold.orientation_angle(result.info["final_robot"][:7], goal[:7]) < np.deg2rad(2)
+    assert result.info["final_error"] < (0.001 if mode == "waypoints" else 0.005)
+    env.move_to(home)
+    unlimited = FrankyEnvironment(env.robot, env.gripper, targets, controller=ControllerOptions(
+        mode=mode, settle=0.5, speed_limits=None, max_speed=5.0, max_angular_speed=20.0))
+    reference = Reference(states=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="turn", position=0)
+    if mode == "waypoints":      # franky's motion planner refuses waypoint velocities above the robot's limits
+        with pytest.raises(MotionError, match="Motion planner failed"):
+            unlimited.track(reference)
+        unlimited.recover()
+    else:                        # torques chase the target: centimetres behind it
+        assert unlimited.track(reference).info["max_error"] > 2 * result.info["max_error"]
     env.move_to(home)

@@ -60,9 +60,9 @@ def factors(steps_mm, steps_mrad, limits: SpeedLimits) -> np.ndarray:
 
 
 def connect(mode: str = "waypoints", limits: SpeedLimits | None = LIMITS, **options) -> FrankyEnvironment:
+    options = {"waypoint_period": DT, "settle": 0.0, "max_speed": 5.0, "max_angular_speed": 5.0, **options}
     return FrankyEnvironment.connect("robot", gripper=False, controller=ControllerOptions(
-        mode=mode, speed_limits=limits, waypoint_period=DT, settle=0.0, max_speed=5.0, max_angular_speed=5.0,
-        **options))
+        mode=mode, speed_limits=limits, **options))
 
 
 def sent_twists(motion) -> tuple[np.ndarray, np.ndarray]:
@@ -113,6 +113,33 @@ def test_without_limits_the_same_reference_runs_at_its_own_pace(fake):
     assert 0.26 <= result.info["duration"] <= 0.264
     linear, _ = sent_twists(env.robot.motions[-1])
     assert np.linalg.norm(linear, axis=1).max() == pytest.approx(0.016 / DT)         # 0.8 m/s: above the limit
+
+
+def test_waypoints_are_a_period_apart_on_the_scaled_timeline(fake):
+    """``waypoint_period`` 0.1 s = 5 samples: on the scaled timeline the next waypoint is the first sample at least
+    5 planned samples' time (Σg ≥ 5) after the previous one, so slowed stretches get waypoints closer in samples
+    (far apart in time, the motion generator would take its own path between them)."""
+    env = connect(waypoint_period=0.1)
+    reference = fast_reference(env.robot_state())
+    g = factors(STEPS_MM, STEPS_MRAD, LIMITS)
+    cumulative = np.r_[0.0, np.cumsum(g)]      # 0 1 2 3.6 5.2 6.2 7.7 9.2 10.2 11.4 12.6 13.6 14.6 15.6
+    result = env.track(reference)
+    waypoints = env.robot.motions[-1].waypoints
+    sent = np.stack([w.target.pose.end_effector_pose.translation for w in waypoints])
+    samples = [int(np.argmin(np.linalg.norm(reference.states[:, :3] - p, axis=1))) for p in sent]
+    chosen, previous = [], 0
+    for k in range(1, 13):
+        if cumulative[k] - cumulative[previous] >= 5 - 1e-9:
+            chosen.append(k)
+            previous = k
+    assert samples == chosen + [13] == [4, 8, 13]                            # every 5th would be 5, 10, 13
+    reached_ms = np.cumsum([w.minimum_time.to_sec() * 1000 for w in waypoints])
+    np.testing.assert_array_equal(reached_ms, np.round(DT * cumulative[samples] * 1000))
+    assert result.info["final_error"] < 1e-9
+    uniform = connect(limits=None, waypoint_period=0.1)
+    uniform.track(reference)
+    sent = [w.target.pose.end_effector_pose.translation for w in uniform.robot.motions[-1].waypoints]
+    np.testing.assert_allclose(sent, reference.states[[5, 10, 13], :3], atol=1e-12)
 
 
 def test_the_spread_slow_down_is_the_one_planned(fake):
@@ -272,3 +299,10 @@ def test_execute_does_not_warn_about_a_fast_reference_the_robot_slows_down(fake)
         else:
             assert not speed and durations.max() > 5 * DT     # ≈ 6 rad/s at 1 rad/s
             assert result.steps[0].result.info["duration"] >= durations.sum() - 1e-9
+
+
+@given(st.integers(1, 40), st.floats(0.001, 0.5))
+def test_the_waypoints_of_a_uniform_timeline_are_every_nth_sample(n, period):
+    timeline = Timeline.of(np.tile([0.4, 0, 0.5, 1.0, 0, 0, 0, 0.08], (n, 1)), DT, None)
+    stride = max(1, round(period / DT))
+    assert timeline.every(period) == [*range(stride, n - 1, stride), n - 1]

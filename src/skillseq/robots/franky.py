@@ -27,8 +27,8 @@ must return the same names every time.
 
 **Tracking.** :meth:`FrankyEnvironment.track` follows a reference ``(T, 8)`` sampled every ``dt``:
 
-* ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through the samples (a waypoint every
-  ``round(waypoint_period/dt)`` samples, and the last), each with the reference's velocity there (:func:`reference_velocities`,
+* ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through the samples (a waypoint about
+  every ``waypoint_period`` seconds of the reference's timeline, and the last), each with the reference's velocity there (:func:`reference_velocities`,
   from the states themselves) and the reference's time to it as minimum time — the robot's own motion generator
   and joint impedance controller, which never goes faster than the reference and slows down where the
   dynamics limits (scaled by ``dynamics_factor``) demand;
@@ -178,9 +178,12 @@ class ControllerOptions:
         max_speed, max_angular_speed: m/s and rad/s; a reference moving the TCP faster anywhere *after* time
             scaling is refused before the robot moves (with ``speed_limits`` at or below them: never).
         move_dynamics_factor: fraction of the limits for :meth:`FrankyEnvironment.move_to` (point-to-point).
-        waypoint_period: seconds between two waypoints (every ``round(period/dt)``-th reference sample and the
-            last). The motion generator reaches each waypoint with the reference's velocity but zero
-            acceleration, which costs time at every waypoint, so fewer waypoints lag less (docs/real-robot.md).
+        waypoint_period: seconds between two waypoints on the reference's (time-scaled) timeline: every
+            ``round(period/dt)``-th sample of a reference followed at its own pace, closer in samples where
+            ``speed_limits`` slow it (:meth:`skillseq.robots.timeline.Timeline.every`), and the last. The motion
+            generator reaches each waypoint with the reference's velocity but zero acceleration, which costs time
+            at every waypoint, so fewer waypoints lag less; between two it takes its own path, so waypoints far
+            apart in time leave the reference in between (docs/real-robot.md).
         translational_stiffness, rotational_stiffness: N/m and Nm/rad of the impedance controller
             (critically damped).
         settle: seconds to hold the last reference sample after its end (impedance; waypoints always
@@ -584,9 +587,8 @@ class FrankyEnvironment:
             start, reads = resume[0], [resume[1], now]
         late = now[0] - start
         waypoints = []
-        stride = max(1, int(round(self.controller.waypoint_period / timeline.dt)))
         previous = 0
-        for k in [*range(stride, len(poses) - 1, stride), len(poses) - 1]:
+        for k in timeline.every(self.controller.waypoint_period):
             linear, angular = twist_from_tangent(poses[k], velocities[k])
             state = franky.CartesianState(franky.RobotPose(affine_from_pose(local[k])),
                                           franky.RobotVelocity(franky.Twist(rotation @ linear, rotation @ angular)))

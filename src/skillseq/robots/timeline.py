@@ -67,6 +67,18 @@ class Timeline:
         """Seconds ``t_k`` from the reference's start at which sample ``k`` is due."""
         return self.dt * float(self.samples[k])
 
+    def every(self, period: float) -> list[int]:
+        """Samples ``1 … T−1`` about ``period`` seconds apart on this timeline, and the last: each the first sample
+        at least ``n = max(1, round(period/dt))`` planned samples' time (``G_k − G_previous ≥ n``) after the one
+        before; every ``n``-th sample when the timeline is uniform."""
+        n = max(1, int(round(period / self.dt)))
+        chosen, previous = [], 0
+        for k in range(1, len(self.samples) - 1):
+            if self.samples[k] - self.samples[previous] >= n - 1e-9:
+                chosen.append(k)
+                previous = k
+        return [*chosen, len(self.samples) - 1]
+
     def sample(self, elapsed: float) -> float:
         """The fractional sample ``s`` (``0 … T−1``; beyond the end: ``T−1`` plus the overrun in samples) due
         ``elapsed`` seconds after the start."""
