@@ -259,13 +259,17 @@ def test_a_reference_too_fast_for_the_speed_limits_is_followed_slower_on_the_rob
     robot = FrankyEnvironment(env.robot, env.gripper, targets, controller=options)
     result = robot.track(Reference(states=poses, velocities=np.zeros((n, 7)), dt=0.02, skill="turn", position=0))
     durations = result.info["durations"]
-    assert durations.shape == (n - 1,) and durations.sum() >= np.pi / 3 - 1e-9
     lasted = result.info["duration"] - (options.settle if mode == "impedance" else 0.0)
-    assert durations.sum() - 0.01 <= lasted <= durations.sum() + 0.3
+    turned = manifold.orientation_angle(result.info["final_robot"][:7], goal[:7])
+    measured = (f"{durations.sum():.3f} s planned, {lasted:.3f} s on the robot; errors "
+                f"{np.round(result.info['errors'] * 1000, 1)} mm, final {result.info['final_error'] * 1000:.2f} mm, "
+                f"{np.rad2deg(turned):.2f}°")
+    assert durations.shape == (n - 1,) and durations.sum() >= np.pi / 3 - 1e-9, measured
+    assert durations.sum() - 0.01 <= lasted <= durations.sum() + 0.3, measured
     assert result.states.shape == (n, 8)
-    assert result.info["max_error"] < (0.005 if mode == "waypoints" else 0.02)
-    assert manifold.orientation_angle(result.info["final_robot"][:7], goal[:7]) < np.deg2rad(2)
-    assert result.info["final_error"] < (0.001 if mode == "waypoints" else 0.005)
+    assert result.info["max_error"] < (0.005 if mode == "waypoints" else 0.02), measured
+    assert turned < np.deg2rad(2), measured
+    assert result.info["final_error"] < (0.001 if mode == "waypoints" else 0.005), measured
     env.move_to(home)
     unlimited = FrankyEnvironment(env.robot, env.gripper, targets, controller=ControllerOptions(
         mode=mode, settle=0.5, speed_limits=None, max_speed=5.0, max_angular_speed=20.0))

@@ -2,10 +2,10 @@
 ``ControllerOptions.speed_limits`` is followed along the same samples in the time-scaled time.
 
 The oracles are written here from the formulas: segment ``k`` of a reference sampled every ``Δt`` moves
-``v_k = ‖Δp_k‖/Δt`` and ``ω_k = |Δθ_k|/Δt`` (rotations about one axis), needs ``f_k = max(1, v_k/v_max, ω_k/ω_max)``,
-and (spread ``w``) gets ``g_k = max(f_k, mean_{|i−k|≤w} max_{|j−i|≤w} f_j)`` with indices clamped at the ends;
-sample ``k`` is then due ``Δt·Σ_{j<k} g_j`` after sample 0, and the velocity sent with it is the chord over its
-two segments divided by their two durations. The fake robot moves along the waypoints exactly and its clock
+``v_k = ‖Δp_k‖/Δt`` and ``ω_k = |Δθ_k|/Δt`` (rotations about one axis), needs ``f_k = max(1, v_k/v_max,
+ω_k/ω_max)``, and (spread ``w``) gets ``g_k = max(f_k, mean_{|i−k|≤w} max_{|j−i|≤w} f_j)`` with indices clamped
+at the ends; sample ``k`` is then due ``Δt·Σ_{j<k} g_j`` after sample 0, and the velocity sent with it is the
+chord over its two segments divided by their two durations. The fake robot moves along the waypoints exactly and its clock
 advances 1 ms per state read, so what it did is what the environment asked for.
 """
 
@@ -234,7 +234,8 @@ def test_speed_limits_are_the_environments_and_checked(fake):
     env = connect()
     assert env.speed_limits is LIMITS
     assert FrankyEnvironment.connect("robot").speed_limits == SpeedLimits(0.5, 1.0)
-    with pytest.raises(InvalidInput, match=r"ControllerOptions\.speed_limits: expected .*SpeedLimits or None, got tuple"):
+    with pytest.raises(InvalidInput, match=r"ControllerOptions\.speed_limits: expected .*SpeedLimits or None, "
+                                           r"got tuple"):
         ControllerOptions(speed_limits=(0.5, 1.0))
 
 

@@ -28,10 +28,10 @@ must return the same names every time.
 **Tracking.** :meth:`FrankyEnvironment.track` follows a reference ``(T, 8)`` sampled every ``dt``:
 
 * ``mode="waypoints"`` (default): one ``CartesianWaypointMotion`` through the samples (a waypoint about
-  every ``waypoint_period`` seconds of the reference's timeline, and the last), each with the reference's velocity there (:func:`reference_velocities`,
-  from the states themselves) and the reference's time to it as minimum time — the robot's own motion generator
-  and joint impedance controller, which never goes faster than the reference and slows down where the
-  dynamics limits (scaled by ``dynamics_factor``) demand;
+  every ``waypoint_period`` seconds of the reference's timeline, and the last), each with the reference's
+  velocity there (:func:`reference_velocities`, from the states themselves) and the reference's time to it as
+  minimum time — the robot's own motion generator and joint impedance controller, which never goes faster than
+  the reference and slows down where the dynamics limits (scaled by ``dynamics_factor``) demand;
 * ``mode="impedance"``: franky's client-side ``CartesianImpedanceTrackingMotion`` (torque control
   at 1 kHz) whose target is the reference interpolated on R³ × S³ at the robot's clock, with the
   reference twist as damping target — compliant, for contact-rich skills; expect a steady-state error of
@@ -114,7 +114,7 @@ DEFAULT_SPEED_LIMITS = SpeedLimits(linear=0.5, angular=1.0)
 speed_limits``), well below :data:`PANDA_CARTESIAN_LIMITS`: as in the simulated cell, because a Cartesian limit
 does not keep the joints within theirs near the wrist's and shoulder's aligned configurations, where a real
 robot stops with a joint-velocity reflex, and because a learned reference that starts far from where its
-demonstrations started asks for a leap (docs/real-robot.md, "Speed limits")."""
+demonstrations started asks for a leap (docs/real-robot.md, §6 "Speed limits")."""
 
 
 def import_franky():

@@ -11,7 +11,7 @@ seconds after the reference's start. A robot at the fractional sample ``s = k + 
 ``t`` (``G_k ≤ t/Δt < G_{k+1}``) is on segment ``k``, a fraction ``s − k`` of the way. The velocity that goes
 with sample ``k`` is the chord over the two segments around it,
 
-    ẋ_k = Log_{x_{k−1}}(x_{k+1}) / (τ_{k−1} + τ_k)      (one-sided Log_{x_0}(x_1) / τ_0 at k = 0, zero at T−1),
+    ẋ_k = Log_{x_{k−1}}(x_{k+1}) / (τ_{k−1} + τ_k)     (Log_{x_0}(x_1) / τ_0 at k = 0, zero at T−1),
 
 whose linear and angular speeds are at most the larger of the two segments' ``v_j / g_j`` (triangle inequality),
 so never above the limits the factors were made for. With every ``g_j = 1`` all three are computed exactly as
