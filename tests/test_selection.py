@@ -198,3 +198,36 @@ def test_object_goals_round_trip_and_their_tolerance_is_the_stated_covariance(po
     np.testing.assert_allclose(again.objects["cap"].pose, pose, atol=1e-12)
     expected = np.diag([sigma_p ** 2] * 3 + ([] if sigma_q is None else [sigma_q ** 2] * 3))
     np.testing.assert_allclose(again.objects["cap"].tolerance_covariance, expected)
+
+
+def test_the_start_is_scored_without_the_robot_frame():
+    """Frame r is ξ_1 itself for the first skill: its factors are dropped from the start term's Gaussians
+    (selection.library.start_model), except where a component has no other factor."""
+    from skillseq.selection.library import start_model
+
+    skill = ss.Skill.learn("grasp_r", pick_place.grasp_demonstrations(), frames=["cap", "r"], n_components=6, seed=0,
+                           branches=2)
+    model = skill.model
+    r = model.frames.index("r")
+    state = pick_place.random_situation(np.random.default_rng(7))
+    start = start_model(model)
+    assert not np.any(start.factor_frames == r)
+    # the same Gaussians as a model built with the cap factors only
+    cap = model.frames.index("cap")
+    column = [int(np.flatnonzero(row == cap)[0]) for row in model.factor_frames]
+    rows = np.arange(model.n_components)
+    only_cap = replace(model, factor_frames=model.factor_frames[rows, column][:, None],
+                       factor_means=model.factor_means[rows, column][:, None],
+                       factor_covariances=model.factor_covariances[rows, column][:, None])
+    poses = state.frame_poses(model.frames)
+    for got, expected in zip(start.global_gaussians(poses), only_cap.global_gaussians(poses)):
+        np.testing.assert_allclose(got, expected, atol=1e-12)
+    # with the r factors the start term is the tautology the selection must not count: ξ_1 sits at r's origin
+    initial = model.initial_components
+    with_r = ss.stats.gaussian.log_density_table(state.robot[None], *[a[initial] for a in model.global_gaussians(poses)])
+    without = ss.stats.gaussian.log_density_table(state.robot[None], *[a[initial] for a in start.global_gaussians(poses)])
+    assert with_r.max() > without.max()
+    # a component whose only factor is r keeps it
+    lone = replace(model, factor_frames=np.where(np.arange(model.factor_frames.shape[1])[None] == 0, r, -1)
+                   * np.ones_like(model.factor_frames))
+    np.testing.assert_array_equal(start_model(lone).factor_frames, lone.factor_frames)

@@ -4,6 +4,7 @@ one-call form."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -21,7 +22,7 @@ from skillseq.selection.graph import closure, path_bound, reachability
 from skillseq.selection.prediction import Prediction, Preconditions, frame_distances, mahalanobis, predict
 from skillseq.selection.results import Candidate, SearchCounts, Selection, SelectionOptions
 from skillseq.skill import Skill
-from skillseq.state import State
+from skillseq.state import ROBOT_FRAME, State
 from skillseq.stats import gaussian
 from skillseq.task import Task
 
@@ -240,8 +241,9 @@ class SkillLibrary:
         return total
 
     def _start_bound(self, skill: Skill, state: State, admitted: np.ndarray) -> float:
-        """``max_k log N(ξ_1 | μ̂_k, Σ̂_k)`` over the admitted initial components of the first skill."""
-        means, covariances = skill.global_gaussians(state)
+        """``max_k log N(ξ_1 | μ̂_k, Σ̂_k)`` over the admitted initial components of the first skill (the
+        Gaussians of :func:`start_model`)."""
+        means, covariances = start_model(skill.model).global_gaussians(state.frame_poses(skill.frames))
         return float(gaussian.log_density_table(state.robot[None], means[admitted], covariances[admitted]).max())
 
     def _score(self, node: _Node, reached: dict[int, float], state: State, goal: Goal) -> Candidate | None:
@@ -273,8 +275,12 @@ class SkillLibrary:
                      duration_mean=model.duration_mean[keep], duration_std=model.duration_std[keep],
                      mean_length=model.mean_length)
         horizon = model.mean_length
-        means, covariances = sub.global_gaussians(state.frame_poses(model.frames))
+        poses = state.frame_poses(model.frames)
+        means, covariances = sub.global_gaussians(poses)
         table = observation_log_emission(means, covariances, state.robot, goal.robot, horizon)
+        start = state.robot[None]              # ξ_1 scored without the robot frame's factors (start_model)
+        table[0] += (gaussian.log_density_table(start, *start_model(sub).global_gaussians(poses))[0]
+                     - gaussian.log_density_table(start, means, covariances)[0])
         table[-1, finals] += [reached[int(k)] for k in keep[finals]]
         sub_init, sub_trans, sub_exit = sub.log_parameters()
         try:
@@ -287,6 +293,24 @@ class SkillLibrary:
         return Candidate(names=node.names, log_likelihood=float(result.log_likelihood), task=node.task,
                          goal_log_likelihood=float(reached[final]), final_component=final,
                          robot_goal=np.array(robot_goal, dtype=float), path=path)
+
+
+def start_model(model: TPHSMM) -> TPHSMM:
+    """``model`` with the factors in the robot frame r dropped from every component that has another factor:
+    the Gaussians a candidate's start term ``log N(ξ_1 | μ̂_{s_1})`` is scored with.
+
+    Frame r is the robot's pose at the skill's start, which for the first skill is ξ_1 itself: in every
+    demonstration the start sits at r's origin, so an r factor of an initial component is a tight Gaussian
+    around whatever ξ_1 is observed, and any skill with an r frame would explain any start (a Task-2 selection
+    put pick·insert, frames {peg, r} and {r, g}, before grasp·drop by 25–30 nats of that). The other frames
+    say whether ξ_1 suits the skill."""
+    if ROBOT_FRAME not in model.frames:
+        return model
+    frames = model.factor_frames.copy()
+    in_r = frames == model.frames.index(ROBOT_FRAME)
+    others = ((frames >= 0) & ~in_r).any(axis=1)
+    frames[in_r & others[:, None]] = -1
+    return dataclasses.replace(model, factor_frames=frames)
 
 
 def select_sequence(skills: Sequence[Skill] | SkillLibrary, state: State, goal: Goal | np.ndarray,

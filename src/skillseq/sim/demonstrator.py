@@ -37,12 +37,13 @@ from skillseq.sim.controller import (GRIPPER_OPEN, REFERENCE_DT, REFERENCE_SPEED
 from skillseq.sim.predicates import Verdict, skill_succeeded
 from skillseq.sim.scene import CapState, InitialState, rotation_about, sample_initial_state
 
-DEMONSTRATOR_VERSION = 4
+DEMONSTRATOR_VERSION = 5
 """Bumped whenever the scripts, the cell or the controller change what a seed records (caches of
 demonstrations, e.g. :mod:`skillseq.experiment`'s, are keyed by it). 2: re_orient ends in the ready pose;
 3: arm links collide, station and container moved clear of them, side grasp closes along −y; 4: segments
 within :data:`~skillseq.sim.controller.REFERENCE_SPEED_LIMITS` (the scripts had turned the hand at up to
-5 rad/s, driving wrist joints to 2.1× their speed limits), torque rate limited."""
+5 rad/s, driving wrist joints to 2.1× their speed limits), torque rate limited; 5: the peg is grasped closing
+along −y, as the hand starts (a quarter turn less: joints 1/3 and 5/7 no longer pass their alignments)."""
 
 CLOSED = 0.0          # reference width that closes the gripper (the servo force limit decides the grip)
 SPEED_RANGE = (0.8, 1.2)  # ± 20 % speed variation of the teacher

@@ -112,8 +112,10 @@ def grasp_geometry(instance: str, layout: CellLayout = DEFAULT_LAYOUT) -> GraspG
 
 
 def peg_grasp(layout: CellLayout = DEFAULT_LAYOUT) -> GraspGeometry:
-    """Top-down grasp of the peg, 22 mm below its top (peg frame: centre, z along the axis)."""
-    q = hand_orientation(-EZ, EX)
+    """Top-down grasp of the peg, 22 mm below its top (peg frame: centre, z along the axis), closing along −y as
+    the hand starts (the peg is round: any closing direction holds it; closing along x, a quarter turn from the
+    start, took the arm through the alignments of joints 1/3 and 5/7 near the peg, beyond their speed limits)."""
+    q = hand_orientation(-EZ, -EY)
     return GraspGeometry(np.concatenate([[0.0, 0.0, layout.peg_height / 2 - 0.022], q]), -EZ)
 
 
