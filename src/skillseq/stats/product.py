@@ -235,12 +235,16 @@ def _cut_searched(mean, covariance, report, means, covariances, precisions, mask
     several = mask.sum(axis=1) > 1
     if not options.cut_search or not several.any():
         return mean, covariance, report
-    bounds = product_cut.cut_bounds(means, covariances, mask)
-    # Without a coupling of orientation and the rest a factor's term is even in its S³ error, so J has no
-    # jump on its cut, only a ridge (J falls off it on at least one side): no mode lies there.
-    rest = np.r_[0:3, 6:covariances.shape[-1]]
-    coupled = (covariances[..., rest, :][..., :, TANGENT_ORIENTATION] != 0).any(axis=(-1, -2))
-    candidate = several[:, None] & coupled & (bounds < report.objective[:, None])
+    if compiled:
+        from skillseq.stats import product_cut_kernel
+        candidate = product_cut_kernel.cut_candidates(means, covariances, mask, report.objective)
+    else:
+        bounds = product_cut.cut_bounds(means, covariances, mask)
+        # Without a coupling of orientation and the rest a factor's term is even in its S³ error, so J has
+        # no jump on its cut, only a ridge (J falls off it on at least one side): no mode lies there.
+        rest = np.r_[0:3, 6:covariances.shape[-1]]
+        coupled = (covariances[..., rest, :][..., :, TANGENT_ORIENTATION] != 0).any(axis=(-1, -2))
+        candidate = several[:, None] & coupled & (bounds < report.objective[:, None])
     if not candidate.any():
         return mean, covariance, report
     product_of_row, cut = np.nonzero(candidate)

@@ -305,3 +305,68 @@ def cut_minima(means, precisions, cut, extra, directions, n_starts, max_iteratio
                 direction_out[r], inward_out[r] = n_dir, inward
                 iterations_out[r], converged_out[r] = iterations, converged
     return point_out, objective_out, gradient_out, direction_out, inward_out, iterations_out, converged_out
+
+
+@njit(cache=True)
+def _largest_eigenvalue(matrix, at):
+    """The largest eigenvalue of the symmetric 3 × 3 block ``matrix[at:at+3, at:at+3]`` in closed form
+    (the trigonometric solution of its characteristic cubic)."""
+    a00, a11, a22 = matrix[at, at], matrix[at + 1, at + 1], matrix[at + 2, at + 2]
+    a01, a02, a12 = matrix[at, at + 1], matrix[at, at + 2], matrix[at + 1, at + 2]
+    off = a01 * a01 + a02 * a02 + a12 * a12
+    if off == 0.0:
+        return max(a00, a11, a22)
+    q = (a00 + a11 + a22) / 3.0
+    p = math.sqrt(((a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * off) / 6.0)
+    b00, b11, b22 = (a00 - q) / p, (a11 - q) / p, (a22 - q) / p
+    b01, b02, b12 = a01 / p, a02 / p, a12 / p
+    half_det = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+    return q + 2.0 * p * math.cos(math.acos(min(max(half_det, -1.0), 1.0)) / 3.0)
+
+
+@njit(cache=True)
+def cut_candidates(means, covariances, mask, objective):
+    """``(K, P)`` bool: the factors whose cut the search must visit (the reference's rule in
+    :func:`skillseq.stats.product._cut_searched`): products of two or more factors, factors whose
+    covariance couples orientation with the rest, and whose cut's lower bound
+    (:func:`skillseq.stats.product_cut.cut_bounds`) is below the product's J ``objective (K,)``."""
+    n_products, n_factors = mask.shape
+    d = covariances.shape[2]
+    out = np.zeros((n_products, n_factors), np.bool_)
+    smallest = np.zeros(n_factors)
+    for k in range(n_products):
+        count = 0
+        for p in range(n_factors):
+            if mask[k, p]:
+                count += 1
+        if count < 2:
+            continue
+        for p in range(n_factors):
+            smallest[p] = 0.0
+            if mask[k, p]:
+                smallest[p] = 1.0 / _largest_eigenvalue(covariances[k, p], 3)
+        for c in range(n_factors):
+            if not mask[k, c]:
+                continue
+            coupled = False
+            for a in range(d):
+                if 3 <= a < 6:
+                    continue
+                for b in range(3, 6):
+                    if covariances[k, c, a, b] != 0.0:
+                        coupled = True
+            if not coupled:
+                continue
+            bound = 0.0
+            for j in range(n_factors):
+                if not mask[k, j]:
+                    continue
+                distance = _HALF_TURN
+                if j != c:
+                    dot = 0.0
+                    for i in range(3, 7):
+                        dot += means[k, c, i] * means[k, j, i]
+                    distance = max(_HALF_TURN - math.acos(min(abs(dot), 1.0)), 0.0)
+                bound += distance * distance * smallest[j]
+            out[k, c] = bound < objective[k]
+    return out
