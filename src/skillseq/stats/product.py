@@ -170,11 +170,13 @@ def product_mode(means: np.ndarray, covariances: np.ndarray, mask: np.ndarray | 
     from skillseq.stats import product_kernel
 
     means, covariances, mask, precisions, single = _prepared(means, covariances, mask, precisions)
+    wide = _wide(means, mask, options)
+    reference = np.zeros(len(means), dtype=np.int64)          # only the wide products use it
+    if wide.any():
+        reference[wide] = _reference_factor(covariances[wide], mask[wide])
     mean, covariance, *fields = product_kernel.modes(
-        np.ascontiguousarray(means), np.ascontiguousarray(precisions), np.ascontiguousarray(mask),
-        _wide(means, mask, options), _reference_factor(covariances, mask), SEARCH_ORIENTATIONS,
-        int(options.max_iterations),
-        float(options.gradient_tolerance))
+        np.ascontiguousarray(means), np.ascontiguousarray(precisions), np.ascontiguousarray(mask), wide,
+        reference, SEARCH_ORIENTATIONS, int(options.max_iterations), float(options.gradient_tolerance))
     report = ProductReport(*fields, cut_factor=np.full(len(mean), -1))
     mean, covariance, report = _cut_searched(mean, covariance, report, means, covariances, precisions, mask, options,
                                              True)
