@@ -182,6 +182,11 @@ class JudgedEnvironment:
         self.references: list[np.ndarray] = []
         self.executed: list[np.ndarray] = []
 
+    @property
+    def speed_limits(self):
+        """The cell's (:attr:`SimEnvironment.speed_limits`): it time-scales references faster than them."""
+        return self.env.speed_limits
+
     def observe(self) -> State:
         """The cell's observation (exact robot, noisy objects)."""
         return self.env.observe()
