@@ -42,6 +42,9 @@ have (paper §V-B):
       score(a*) = max_s [ log π_{s_1} + log N(ξ_1 | μ̂_{s_1}) + Σ segments (log p(d) + log a) + log ε_{s_T}
                           + log N(ξ_T | μ̂_{s_T}) + Σ_o log N(x*_o | μ̂_o(s_T), Σ̂_o(s_T) + Σ_tol) ]
 
+  ``log N(ξ_1 | μ̂_{s_1})`` is evaluated without the factors in the robot frame r, which for the first skill is
+  ξ_1 itself (:func:`~skillseq.selection.library.start_model`).
+
   Every candidate scores the same observed quantities (ξ_1, the goal) as densities in the same spaces under
   its own normalized model, so scores of sequences of different lengths are comparable log-likelihoods; a
   longer sequence pays for every extra segment (duration and transition probabilities ≤ 1) and wins only
