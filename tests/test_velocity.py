@@ -263,6 +263,62 @@ def test_velocity_targets_keep_moving_where_position_only_tracking_stops():
     assert abs(stopping.velocities[10, 0]) < 0.05 and np.median(np.abs(stopping.velocities[:, 0])) < 0.05
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pose_only_steps_track_the_pose_marginal_without_velocity_pull(seed):
+    """The first k steps weigh the pose by the inverse of the covariance's pose block Σ_pp⁻¹ (the marginal,
+    not the joint precision's pose block) and the velocity by zero; the rest by the joint precision."""
+    rng = np.random.default_rng(seed)
+    means, velocity_means, covariances, start = euclidean_velocity_problem(rng, 30)
+    k, r = 8, 0.5
+    result = lqt.track(means, covariances, start, dt=DT, velocity_means=velocity_means, pose_only_steps=k,
+                       options=lqt.TrackingOptions(control_weight=r))
+    weights = np.linalg.inv(covariances)
+    weights[:k] = 0.0
+    weights[:k, :7, :7] = np.linalg.inv(covariances[:k, :7, :7])
+    targets = np.concatenate([means[:, [0, 1, 2, 4, 5, 6, 7]] - start[[0, 1, 2, 4, 5, 6, 7]], velocity_means], axis=1)
+    targets[:, 3:6] = 0.0
+    states, controls = dense_lqt(targets, weights, np.zeros(14), DT, r)
+    np.testing.assert_allclose(result.states[:, :3], start[:3] + states[:, :3], atol=1e-9)
+    np.testing.assert_allclose(result.velocities, states[:, 7:], atol=1e-8)
+    np.testing.assert_allclose(result.controls, controls, atol=1e-7)
+    with pytest.raises(InvalidInput, match="pose_only_steps"):
+        lqt.track(means, covariances[:, :7, :7], start, pose_only_steps=k)
+    with pytest.raises(InvalidInput, match="pose_only_steps"):
+        lqt.track(means, covariances, start, velocity_means=velocity_means, pose_only_steps=31)
+
+
+def test_a_start_outside_the_first_component_drops_its_velocity_targets_for_its_first_run():
+    """``tracking_targets_from``: the squared Mahalanobis distance of the start to the first pose Gaussian,
+    with the S³ residual from scipy, against χ²₇'s 0.99 quantile; beyond it the first run (5 steps here)
+    is pose-only, within it everything is tracked; position-only targets never change."""
+    from scipy.stats import chi2
+
+    from skillseq.planning.plan import TrackedGaussians
+
+    rng = np.random.default_rng(3)
+    means, velocity_means, covariances, _ = euclidean_velocity_problem(rng, 20)
+    means = means.copy()
+    means[:, 3:7] = wxyz(Rotation.from_rotvec([0.3, -0.2, 0.1]))
+    joint = np.concatenate([np.repeat(covariances[:1], 5, axis=0), covariances[5:]])
+    tracked = TrackedGaussians(means, joint[:, :7, :7], velocity_means, joint)
+    for distance in (0.5, 2.0, 4.2, 4.4, 8.0):     # d² = 18.5 at 4.30
+        direction = rng.normal(size=7)
+        tangent = distance * direction / np.sqrt(direction @ np.linalg.solve(joint[0, :7, :7], direction))
+        start = means[0].copy()
+        start[:3] += tangent[:3]
+        start[3:7] = wxyz(Rotation.from_quat(np.roll(means[0, 3:7], -1)) * Rotation.from_rotvec(2.0 * tangent[3:6]))
+        start[7] += tangent[6]
+        relative = Rotation.from_quat(np.roll(means[0, 3:7], -1)).inv() * Rotation.from_quat(np.roll(start[3:7], -1))
+        error = np.concatenate([start[:3] - means[0, :3], 0.5 * relative.as_rotvec(), [start[7] - means[0, 7]]])
+        squared = error @ np.linalg.solve(joint[0, :7, :7], error)
+        targets = tracked.tracking_targets_from(start)
+        assert targets.get("pose_only_steps", 0) == (5 if squared > chi2.ppf(0.99, 7) else 0)
+        for key, expected in (("means", means), ("covariances", joint), ("velocity_means", velocity_means)):
+            np.testing.assert_array_equal(targets[key], expected)
+        plain = TrackedGaussians(means, joint[:, :7, :7]).tracking_targets_from(start)
+        assert set(plain) == {"means", "covariances"}
+
+
 def test_lqt_rejects_velocity_targets_of_the_wrong_shape():
     rng = np.random.default_rng(0)
     means, velocity_means, covariances, start = euclidean_velocity_problem(rng, 10)

@@ -314,3 +314,32 @@ def test_the_exported_reference_of_a_velocity_task_tracks_its_plans_velocity_tar
     np.testing.assert_array_equal(reference.states, expected.states)
     residual = velocity_residuals(reference, plan.means, plan.velocity_means, plan.joint_covariances)
     assert np.median(residual) < 1.0
+
+
+def test_alg2_started_far_from_the_first_component_tracks_only_its_pose_over_its_first_run():
+    """A velocity task started 15 cm and 1 rad from its first component (squared Mahalanobis distance far
+    beyond χ²₇'s 0.99 quantile, computed here with scipy): the first skill's reference is the LQT whose
+    first run of s* (read off the segment) weighs the pose by Σ̂_pp⁻¹ and the velocity by zero; the
+    retreat, which starts where the approach ended, is tracked with its velocity targets throughout."""
+    from scipy.stats import chi2
+
+    state = situation()
+    far = state.robot.copy()
+    far[:3] += [0.1, -0.1, 0.05]
+    far[3:7] = wxyz(Rotation.from_quat(np.roll(far[3:7], -1)) * Rotation.from_rotvec([0.0, 1.0, 0.0]))
+    with pytest.warns(UserWarning, match="peak speed"):     # the leap to the first component, as position-only
+        result = ss.execute(task(), KinematicEnvironment(ss.State(far, state.objects)))
+    first = result.steps[0]
+    relative = Rotation.from_quat(np.roll(first.means[0, 3:7], -1)).inv() * Rotation.from_quat(np.roll(far[3:7], -1))
+    error = np.concatenate([far[:3] - first.means[0, :3], 0.5 * relative.as_rotvec(), [far[7] - first.means[0, 7]]])
+    assert error @ np.linalg.solve(first.covariances[0], error) > chi2.ppf(0.99, 7)
+    run = int(np.argmax(first.segment.original != first.segment.original[0]))
+    assert run > 0
+    expected = lqt.track(first.means, first.joint_covariances, far, dt=DT, velocity_means=first.velocity_means,
+                         pose_only_steps=run)
+    np.testing.assert_array_equal(first.reference.states, expected.states)
+    tracked = lqt.track(first.means, first.joint_covariances, far, dt=DT, velocity_means=first.velocity_means)
+    assert np.max(np.abs(tracked.states - expected.states)) > 1e-3
+    last = result.steps[1]
+    solution = lqt.track(last.means, last.joint_covariances, last.state.robot, dt=DT, velocity_means=last.velocity_means)
+    np.testing.assert_array_equal(last.reference.states, solution.states)

@@ -27,7 +27,9 @@ own model and tracked by an LQT that starts at the reference's current sample an
 the old remainder, so the new reference continues the old one without a jump (docs/realtime.md).
 
 With skills learned with velocity features (docs/theory.md §6.7), every Gaussian above is the skill's tangent-bundle
-Gaussian and the LQT also tracks its velocity targets (§12.5); position-only skills are tracked as in the paper.
+Gaussian and the LQT also tracks its velocity targets (§12.5), except over the first run of s* of a skill that
+starts outside its first component (``TrackedGaussians.tracking_targets_from``: pose only there, as those targets
+describe motion from inside the component); position-only skills are tracked as in the paper.
 
 This module only uses the library's lower layers; simulators (``skillseq.sim``) and real robots
 implement :class:`Environment`.
@@ -328,7 +330,7 @@ def execute(task: Task, env: Environment, goal: np.ndarray | None = None, *, hor
         step_timings["gaussians"] = time.perf_counter() - tic
 
         tic = time.perf_counter()
-        solution = lqt.track(start=start, dt=skill.dt, options=tracking, **tracked.tracking_targets)
+        solution = lqt.track(start=start, dt=skill.dt, options=tracking, **tracked.tracking_targets_from(start))
         step_timings["lqt"] = time.perf_counter() - tic
         reference = Reference(states=solution.states, velocities=solution.velocities, dt=skill.dt, skill=skill.name,
                               position=position)

@@ -42,6 +42,7 @@ import numpy as np
 
 from skillseq import validation
 from skillseq.errors import InvalidInput
+from skillseq.geometry import manifold
 from skillseq.models.tphsmm import TPHSMM
 from skillseq.planning.viterbi import HSMMGraph, Segment, hsmm_graph, hsmm_viterbi, viterbi_observed
 from skillseq.stats import gaussian
@@ -50,6 +51,9 @@ MAX_PLAN_WORK = 2.5e9
 """Largest T·K·D_max (steps × components × longest duration) one plan may take: about 10 s of Viterbi on
 one core (docs/file-formats.md, "Limits"). The paper's largest task (K = 492, T = 521, D ≤ T) needs at most
 1.4e8; a hostile file with durations of thousands of steps is refused instead of planned for minutes."""
+# χ²₇'s 0.99 quantile: a start whose squared Mahalanobis distance to the first pose Gaussian exceeds it
+# has not reached that component, so the component's velocity targets (motion inside it) do not apply yet.
+OUTSIDE_START = 18.475
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,6 +79,22 @@ class TrackedGaussians:
         if self.velocity_means is None:
             return {"means": self.means, "covariances": self.covariances}
         return {"means": self.means, "covariances": self.joint_covariances, "velocity_means": self.velocity_means}
+
+    def tracking_targets_from(self, start: np.ndarray) -> dict:
+        """:attr:`tracking_targets` for an LQT starting at ``start (8,)``. With velocity targets, when
+        ``d² = Log_{μ̂_1}(x_1)ᵀ Σ̂_1⁻¹ Log_{μ̂_1}(x_1)`` exceeds :data:`OUTSIDE_START`, the first run of the first
+        component (the steps with its Gaussian) tracks the pose only (``pose_only_steps``): its velocity
+        targets describe motion from inside it, and pulling towards them while still far away holds the
+        robot on the demonstrations' slow start instead of reaching the component."""
+        targets = self.tracking_targets
+        if self.velocity_means is None:
+            return targets
+        error = manifold.log(self.means[0], np.asarray(start, dtype=float))
+        if error @ np.linalg.solve(self.covariances[0], error) <= OUTSIDE_START:
+            return targets
+        same = np.all(self.means == self.means[0], axis=1) & np.all(self.covariances == self.covariances[0], axis=(1, 2))
+        run = len(same) if same.all() else int(np.argmin(same))
+        return {**targets, "pose_only_steps": run}
 
     def rows(self, index: slice | np.ndarray) -> TrackedGaussians:
         """The Gaussians of the steps ``index``."""

@@ -55,8 +55,11 @@ class Problem(NamedTuple):
 
 
 def tracking_problem(means: object, covariances: object, start: object, start_velocity: object, dt: object,
-                     options: TrackingOptions, velocity_means: object = None) -> Problem:
+                     options: TrackingOptions, velocity_means: object = None, pose_only_steps: int = 0) -> Problem:
     """Check the inputs of :func:`skillseq.planning.lqt.track` and invert the covariances.
+
+    With velocity targets, the first ``pose_only_steps`` steps get the precision of the pose marginal only,
+    ``blockdiag(Σ̂_pp⁻¹, 0)``: their velocity targets do not pull.
 
     Raises:
         InvalidInput: naming the offending argument (and index) for wrong shapes, non-finite values,
@@ -82,7 +85,14 @@ def tracking_problem(means: object, covariances: object, start: object, start_ve
     h = validation.positive_number(dt, "dt")
     if velocity_means is not None:
         velocity_means = validation.as_array(velocity_means, "velocity_means", (n_steps, DIM), ndim=2)
-    return Problem(means=means, precisions=precisions(covariances), start=start, start_velocity=velocity, dt=h,
+    weights = precisions(covariances)
+    if pose_only_steps:
+        if velocity_means is None or not 0 <= pose_only_steps <= n_steps:
+            raise InvalidInput(f"pose_only_steps: expected 0..{n_steps} with velocity targets, got {pose_only_steps}"
+                               f"{'' if velocity_means is not None else ' without velocity targets'}")
+        weights[:pose_only_steps] = 0.0
+        weights[:pose_only_steps, :DIM, :DIM] = precisions(np.ascontiguousarray(covariances[:pose_only_steps, :DIM, :DIM]))
+    return Problem(means=means, precisions=weights, start=start, start_velocity=velocity, dt=h,
                    control_weight=options.control_weight, terminal_velocity_weight=options.terminal_velocity_weight,
                    b1=0.0 if options.b_mode == "paper" else 0.5 * h * h, velocity_means=velocity_means)
 

@@ -59,7 +59,7 @@ class LQTResult:
 def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
           start_velocity: np.ndarray | None = None, dt: float = DEFAULT_DT,
           options: TrackingOptions = TrackingOptions(), warm_start: np.ndarray | None = None,
-          velocity_means: np.ndarray | None = None) -> LQTResult:
+          velocity_means: np.ndarray | None = None, pose_only_steps: int = 0) -> LQTResult:
     """Riemannian LQT by Riccati recursions iterated along a nominal trajectory (docs/theory.md).
 
     Pass ``i`` linearizes the manifold dynamics about the nominal ``x̄`` (pass 1: ``x̄_t = x_1``, the
@@ -87,6 +87,8 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
         velocity_means: ``(T, 7)`` velocity targets ``v̂_t`` in ``T_{μ̂_t}`` (m/s, S³-rad/s; a model with velocity
             features, docs/theory.md §12.5); then ``covariances`` are the joint ``(T, 14, 14)`` of
             ``[Log_{μ̂_t}(x); v − v̂_t]``. Default None: the paper's position-only tracking.
+        pose_only_steps: with velocity targets, the first this many steps track the pose marginal only
+            (precision ``blockdiag(Σ̂_pp⁻¹, 0)``), e.g. while the robot has not reached its first component.
     Returns:
         :class:`LQTResult` of the last accepted pass (at convergence, the fixed point).
     Raises:
@@ -94,7 +96,7 @@ def track(means: np.ndarray, covariances: np.ndarray, start: np.ndarray,
             non-unit quaternions, non-SPD covariances or options that are not :class:`TrackingOptions`.
         NumericalError: if a Riccati step meets a non-positive-definite control Hessian.
     """
-    problem = tracking_problem(means, covariances, start, start_velocity, dt, options, velocity_means)
+    problem = tracking_problem(means, covariances, start, start_velocity, dt, options, velocity_means, pose_only_steps)
     if problem.n_steps == 1:
         return _trivial_result(problem)
     if warm_start is not None:
