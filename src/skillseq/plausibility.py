@@ -63,12 +63,13 @@ def check_quaternion_order(quaternions: np.ndarray, where: str, stacklevel: int 
 
 
 def speeds(states: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Linear ``(T−1,)`` m/s and angular ``(T−1,)`` rad/s speeds between consecutive robot states ``(T, 8)``:
-    ``‖p_{t+1} − p_t‖/dt`` and ``2·arccos(|⟨q_t, q_{t+1}⟩|)/dt``."""
+    """Linear ``(T−1,)`` m/s and angular ``(T−1,)`` rad/s speeds between consecutive robot states ``(T, ≥7)``:
+    ``‖p_{t+1} − p_t‖/dt`` and ``2·arccos(|⟨q_t, q_{t+1}⟩|)/dt`` (quaternions normalized first)."""
     states = np.asarray(states, dtype=float)
     linear = np.linalg.norm(np.diff(states[:, :3], axis=0), axis=1) / dt
     dots = np.abs(np.sum(states[:-1, 3:7] * states[1:, 3:7], axis=1))
-    angular = 2.0 * np.arccos(np.clip(dots, 0.0, 1.0)) / dt
+    norms = np.linalg.norm(states[:-1, 3:7], axis=1) * np.linalg.norm(states[1:, 3:7], axis=1)
+    angular = 2.0 * np.arccos(np.clip(dots / norms, 0.0, 1.0)) / dt
     return linear, angular
 
 

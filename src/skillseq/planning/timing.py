@@ -30,9 +30,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from skillseq import validation
+from skillseq.plausibility import speeds
 from skillseq.errors import InvalidInput
 
-__all__ = ["SpeedLimits", "segment_durations", "segment_speeds", "time_scaling"]
+__all__ = ["SpeedLimits", "segment_durations", "time_scaling"]
 
 
 @dataclass(frozen=True)
@@ -55,17 +56,6 @@ class SpeedLimits:
         object.__setattr__(self, "spread", validation.integer(self.spread, "SpeedLimits.spread", 0))
 
 
-def segment_speeds(states: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Linear ``(T−1,)`` m/s and angular ``(T−1,)`` rad/s speeds of the segments of robot states ``(T, ≥7)``
-    sampled every ``dt`` s (module docstring)."""
-    states = np.asarray(states, dtype=float)
-    linear = np.linalg.norm(np.diff(states[:, :3], axis=0), axis=1) / dt
-    dots = np.abs(np.sum(states[:-1, 3:7] * states[1:, 3:7], axis=1))
-    norms = np.linalg.norm(states[:-1, 3:7], axis=1) * np.linalg.norm(states[1:, 3:7], axis=1)
-    angular = 2.0 * np.arccos(np.clip(dots / norms, 0.0, 1.0)) / dt
-    return linear, angular
-
-
 def time_scaling(states: np.ndarray, dt: float, limits: SpeedLimits) -> np.ndarray:
     """Factors ``g (T−1,) ≥ 1`` by which to stretch the segments of ``states (T, ≥7)`` sampled every ``dt`` s so
     that none exceeds ``limits`` (module docstring); all ones when the reference is within them."""
@@ -77,7 +67,7 @@ def time_scaling(states: np.ndarray, dt: float, limits: SpeedLimits) -> np.ndarr
     dt = validation.period(dt, "dt")
     if len(states) < 2:
         return np.ones(0)
-    linear, angular = segment_speeds(states, dt)
+    linear, angular = speeds(states, dt)
     needed = np.maximum(1.0, np.maximum(linear / limits.linear, angular / limits.angular))
     w = limits.spread
     if w == 0 or np.all(needed == 1.0):
